@@ -1,0 +1,3 @@
+from sootdem_cli.cli import main
+
+main()
