@@ -1,0 +1,288 @@
+"""The `sootdem` command line: thin click commands over the deck, mode and analysis layers.
+
+Exit status: 0 success; 2 bad usage or a bad deck (DeckError); 1 a failed run (RunError) or any other
+error. Errors print one "error: ..." line to stderr; SOOTDEM_DEBUG=1 adds the traceback.
+
+Each command is one small function decorated with ``@main.command``, ``@handle_errors`` and, where it reads
+a deck, ``@set_option``. Heavy imports (numba, h5py) happen inside the commands that need them, so that
+``check``, ``convert`` and ``params`` answer at once.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+import sys
+import traceback
+from pathlib import Path
+from typing import Any
+
+import click
+
+from sootdem_cli import __version__
+from sootdem_cli.errors import DeckError, RunError
+
+
+def _debug() -> bool:
+    return os.environ.get("SOOTDEM_DEBUG", "") not in ("", "0")
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def handle_errors(fn):
+    """Turn sootdem's errors into one stderr line and the documented exit status."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException):
+            raise
+        except DeckError as exc:
+            if _debug():
+                traceback.print_exc()
+            click.echo(f"error: {_one_line(exc)}", err=True)
+            sys.exit(2)
+        except RunError as exc:
+            if _debug():
+                traceback.print_exc()
+            click.echo(f"error: {_one_line(exc)}", err=True)
+            click.echo("hint: the run stopped; partial results and the resolved deck are in the output "
+                       "folder (SOOTDEM_DEBUG=1 shows the traceback)", err=True)
+            sys.exit(1)
+        except KeyboardInterrupt:
+            click.echo("error: interrupted", err=True)
+            sys.exit(130)
+        except Exception as exc:  # a bug or an environment problem: still one line unless debugging
+            if _debug():
+                traceback.print_exc()
+            click.echo(f"error: {type(exc).__name__}: {_one_line(exc)}", err=True)
+            click.echo("hint: this looks like a bug in sootdem; rerun with SOOTDEM_DEBUG=1 for the traceback "
+                       "and report it", err=True)
+            sys.exit(1)
+
+    return wrapper
+
+
+set_option = click.option(
+    "--set", "overrides", multiple=True, metavar="TABLE.KEY=VALUE",
+    help="Override a deck value (repeatable); VALUE is read as TOML, else as a string.")
+
+_DECK_ARG = click.argument("deck_path", metavar="DECK", type=click.Path(dir_okay=False, path_type=Path))
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.version_option(__version__, "--version", prog_name="sootdem")
+def main() -> None:
+    """sootdem: discrete element simulation of soot aggregates.
+
+    \b
+    Decks are TOML (or the published soot-dem XML decks). Typical use:
+      sootdem params restructure          # the keys of a mode, with units
+      sootdem check deck.toml             # validate, show derived numbers
+      sootdem run deck.toml -o out/run1   # simulate
+    """
+
+
+# --- helpers shared by commands -------------------------------------------------------------------------
+
+def _warn(lines, prefix: str = "warning") -> None:
+    for line in lines:
+        click.echo(f"{prefix}: {line}", err=True)
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return "inf" if value == math.inf else f"{value:.6g}"
+    return str(value)
+
+
+def _write_text(path: Path, text: str) -> None:
+    # Write beside the target and rename, so that a crash never leaves half a deck behind.
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _print_summary(summary: dict, indent: str = "  ") -> None:
+    for key, value in summary.items():
+        if isinstance(value, dict):
+            click.echo(f"{indent}{key}:")
+            _print_summary(value, indent + "  ")
+        elif isinstance(value, (list, tuple)) and len(value) > 8:
+            click.echo(f"{indent}{key}: [{len(value)} values]")
+        else:
+            click.echo(f"{indent}{key}: {_fmt(value)}")
+
+
+def format_tables(deck) -> str:
+    """The resolved deck by table: value, unit and where it came from."""
+    from sootdem_cli.deck.schema import TABLES
+
+    lines = []
+    base = deck.path.parent
+    for name, table in TABLES.items():
+        if not deck.has(name):
+            continue
+        tag = " (effect on)" if table.effect else ""
+        lines.append(f"[{name}]{tag}")
+        for key, p in table.params.items():
+            if key not in deck.tables[name]:
+                continue
+            value = deck.tables[name][key]
+            source = deck.source(name, key)
+            if source not in ("default", "--set", None):
+                try:
+                    source = os.path.relpath(source, base)
+                except ValueError:
+                    pass
+            lines.append(f"  {key:<24} = {_fmt(value):<14} {p.unit:<7} {source}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+# --- commands -------------------------------------------------------------------------------------------
+
+@main.command("run")
+@_DECK_ARG
+@click.option("-o", "--outdir", type=click.Path(file_okay=False, path_type=Path),
+              help="Output folder (default: a folder named after the deck, next to it).")
+@set_option
+@click.option("--quiet", is_flag=True, help="No progress bar and no summary (for batch scripts).")
+@handle_errors
+def run_cmd(deck_path: Path, outdir: Path | None, overrides: tuple[str, ...], quiet: bool) -> None:
+    """Run the simulation described by DECK.
+
+    The resolved deck (every default filled in) is written to OUTDIR/deck.toml first.
+
+    \b
+    Example:
+      sootdem run restructure.toml -o out/frac08 --set neck.frac_necks=0.8
+    """
+    from sootdem_cli.deck.derived import enforce_dt_check
+    from sootdem_cli.deck.load import load_deck
+
+    deck = load_deck(deck_path, overrides)
+    if not quiet:
+        _warn(deck.warnings, "note")
+    _warn(enforce_dt_check(deck))
+    if outdir is None:
+        outdir = deck.path.parent / deck.path.stem
+    outdir.mkdir(parents=True, exist_ok=True)
+    _write_text(outdir / "deck.toml", deck.to_toml())
+
+    from sootdem_cli.modes import run_deck
+
+    summary = run_deck(deck, outdir, quiet=quiet, argv=list(sys.argv))
+    if not quiet:
+        click.echo(f"done: mode {deck.mode}, results in {outdir}")
+        if summary:
+            _print_summary(summary)
+
+
+@main.command("check")
+@_DECK_ARG
+@set_option
+@handle_errors
+def check_cmd(deck_path: Path, overrides: tuple[str, ...]) -> None:
+    """Validate DECK and show its resolved parameters and derived numbers, without running.
+
+    Prints every value with its unit and the file that set it, the particle mass, step counts, spring
+    frequencies, critical time steps and damping numbers, then any time-step warnings.
+
+    \b
+    Example:
+      sootdem check afm.toml --set run.dt=1e-13
+    """
+    from sootdem_cli.deck.derived import dt_warnings, format_report, stability_report
+    from sootdem_cli.deck.load import load_deck
+
+    deck = load_deck(deck_path, overrides)
+    variant = f" (variant {deck.variant})" if deck.variant else ""
+    click.echo(f"deck: {deck.path}")
+    click.echo(f"mode: {deck.mode}{variant}")
+    if len(deck.files) > 1:
+        click.echo("includes: " + ", ".join(deck.files[1:]))
+    click.echo("")
+    click.echo(format_tables(deck))
+    click.echo("derived:")
+    click.echo(format_report(stability_report(deck)))
+    notes = deck.warnings
+    warnings = dt_warnings(deck) if deck.get("run", "dt_check") != "off" else []
+    if notes or warnings:
+        click.echo("")
+    for line in notes:
+        click.echo(f"note: {line}")
+    for line in warnings:
+        click.echo(f"warning: {line}")
+    if not warnings:
+        click.echo("\nok: the deck is valid")
+
+
+@main.command("convert")
+@click.argument("xml_path", metavar="DECK.xml", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("-o", "--output", "out", type=click.Path(dir_okay=False, path_type=Path),
+              help="TOML file to write (default: DECK.toml next to the XML deck).")
+@set_option
+@handle_errors
+def convert_cmd(xml_path: Path, out: Path | None, overrides: tuple[str, ...]) -> None:
+    """Convert a published soot-dem XML deck (and its includes) to one TOML deck.
+
+    Paths in the TOML are relative to the output file. GUI configs have no total time: add it with
+    --set run.t_tot=SECONDS.
+
+    \b
+    Example:
+      sootdem convert restructuring_input.xml -o restructuring.toml
+    """
+    from sootdem_cli.deck.load import load_deck
+    from sootdem_cli.deck.xml import convert
+
+    if xml_path.suffix.lower() != ".xml":
+        raise DeckError("convert reads XML decks", file=xml_path, fix="give a .xml file")
+    if not xml_path.is_file():
+        raise DeckError("deck not found", file=xml_path)
+    if out is None:
+        out = xml_path.with_suffix(".toml")
+    text, notes = convert(xml_path, out, overrides)
+    _write_text(out, text)
+    click.echo(f"wrote {out}")
+    _warn(notes, "note")
+    try:
+        load_deck(out)
+    except DeckError as exc:
+        click.echo(f"warning: the converted deck does not validate yet: {_one_line(exc)}", err=True)
+
+
+@main.command("params")
+@click.argument("mode", required=False)
+@handle_errors
+def params_cmd(mode: str | None) -> None:
+    """Print the deck parameters (of MODE, or of every mode) as a Markdown table with units and defaults.
+
+    MODE is one of generate, neck, deposit, deform, afm, restructure, or a reference type name.
+
+    \b
+    Example:
+      sootdem params restructure
+    """
+    import difflib
+
+    from sootdem_cli.deck.schema import MODE_ALIASES, MODES, canonical_mode, render_markdown
+
+    if mode is not None and canonical_mode(mode) is None:
+        close = difflib.get_close_matches(mode, [*MODES, *MODE_ALIASES], n=1)
+        raise DeckError(f"unknown mode '{mode}'", key="mode",
+                        fix=f"did you mean '{close[0]}'?" if close else "one of " + ", ".join(MODES))
+    click.echo(render_markdown(mode))
+
+
+# ---------------------------------------------------------------------------------------------------------
+# More commands are registered below this line (resume, analyze, plot, study, sweep, collect). Keep each
+# one a small function: @main.command("name"), then @handle_errors, and @set_option when it reads a deck.
+# ---------------------------------------------------------------------------------------------------------
