@@ -1,0 +1,539 @@
+"""Morphology of one aggregate: pure functions of primary positions and radii.
+
+Every function takes ``x`` (N, 3) centre positions in m and, where needed, ``r`` radii in m (an (N,)
+array or one scalar for a monodisperse aggregate). Everything is SI. The reference implementation
+(soot-dem, soot-dem-gui; ``shared/docs/reference_io.md`` §7, ``model.md`` §13) is followed where it defines
+a quantity; where we depart from it or where the reference has nothing, the docstring says so.
+
+Accuracy summary (checked by ``tests/test_morphology.py``):
+
+* ``convexity_3d``/``convex_hull_volume``: exact (Steiner formula) for monodisperse aggregates; for
+  polydisperse ones a volume-corrected Fibonacci sampling that overestimates the hull volume by 0 to
+  1e-3 relative at the default ``n_points=2048`` (about 3e-4 for fractal and compact aggregates, 8.5e-4
+  for a flat plate, the worst case; the single sphere is exact to rounding), so convexity comes out low
+  by as much.
+* ``convexity_2d``: union area exact (boundary-arc integration); hull area exact for monodisperse
+  aggregates, otherwise area-corrected polygon sampling with relative error below 1e-5 for the default
+  ``n_boundary=512``.
+* ``aggregate_volume``: exact when no point lies inside three or more spheres.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import ConvexHull, QhullError, cKDTree
+
+__all__ = [
+    "center_of_mass",
+    "radius_of_gyration",
+    "fractal_dimension",
+    "fit_fractal_ensemble",
+    "pairs_within_gap",
+    "default_gap",
+    "coordination_number",
+    "clusters",
+    "aggregate_volume",
+    "convex_hull_volume",
+    "convexity_3d",
+    "projected_union_area",
+    "projected_hull_area",
+    "convexity_2d",
+    "convexity_2d_all",
+    "bounding_box",
+    "neck_fraction",
+    "PLANES",
+]
+
+#: Projection planes: name -> the two coordinate axes kept.
+PLANES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
+
+_FOUR_THIRDS_PI = 4.0 / 3.0 * np.pi
+
+
+# --------------------------------------------------------------------------------------------- inputs
+def _positions(x, dim=3) -> np.ndarray:
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] != dim:
+        raise ValueError(f"positions must have shape (N, {dim}), got {x.shape}")
+    if x.shape[0] == 0:
+        raise ValueError("an aggregate needs at least one primary")
+    return x
+
+
+def _radii(r, n: int) -> np.ndarray:
+    r = np.asarray(r, dtype=np.float64)
+    if r.ndim == 0:
+        r = np.full(n, float(r))
+    if r.shape != (n,):
+        raise ValueError(f"radii must be a scalar or have shape ({n},), got {r.shape}")
+    if np.any(r <= 0.0):
+        raise ValueError("radii must be positive")
+    return r
+
+
+def _is_monodisperse(r: np.ndarray) -> bool:
+    return bool(np.ptp(r) <= 1e-12 * r.max())
+
+
+# ------------------------------------------------------------------------------------- mass and size
+def center_of_mass(x, r=None, mass_weighted: bool = False) -> np.ndarray:
+    """Centre of the aggregate (m), shape (3,).
+
+    ``mass_weighted=False`` (default) is the unweighted mean of the centres, as the reference computes it.
+    ``mass_weighted=True`` weights each primary by its mass, taken proportional to r^3 (uniform density);
+    it needs ``r`` and equals the unweighted mean for monodisperse aggregates.
+    """
+    x = _positions(x)
+    if not mass_weighted:
+        return x.mean(axis=0)
+    if r is None:
+        raise ValueError("mass_weighted=True needs the radii r")
+    m = _radii(r, x.shape[0]) ** 3
+    return (m[:, None] * x).sum(axis=0) / m.sum()
+
+
+def radius_of_gyration(x, r=None, definition: str = "centres") -> float:
+    """Radius of gyration (m).
+
+    ``definition="centres"``: Rg = sqrt(mean_i |x_i - x_cm|^2) over the unweighted centres, with no
+    sphere self-term: the reference's definition (point masses; ``r`` is ignored).
+
+    ``definition="spheres"``: the radius of gyration of the solid spheres, mass weighted with m_i ~ r_i^3,
+    Rg^2 = sum_i m_i (|x_i - x_cm,m|^2 + 3/5 r_i^2) / sum_i m_i, where x_cm,m is the mass-weighted centre
+    and 3/5 r^2 is a solid sphere's own squared radius of gyration. A single sphere gives sqrt(3/5) r.
+    """
+    x = _positions(x)
+    if definition == "centres":
+        d = x - x.mean(axis=0)
+        return float(np.sqrt(np.mean(np.einsum("ij,ij->i", d, d))))
+    if definition == "spheres":
+        if r is None:
+            raise ValueError('definition="spheres" needs the radii r')
+        r = _radii(r, x.shape[0])
+        m = r**3
+        d = x - (m[:, None] * x).sum(axis=0) / m.sum()
+        return float(np.sqrt(np.sum(m * (np.einsum("ij,ij->i", d, d) + 0.6 * r**2)) / m.sum()))
+    raise ValueError(f'definition must be "centres" or "spheres", got {definition!r}')
+
+
+def fractal_dimension(n, rg, r_mean, k0: float = 1.3) -> float:
+    """Fractal dimension Df from the fractal law N = k0 (Rg / r)^Df for a given prefactor k0.
+
+    Df = ln(N / k0) / ln(Rg / r). Not computed by the reference at all (our addition). The answer
+    depends on which Rg is passed (the fractal-law literature, and the AFM paper's k0 = 1.3, Df = 1.78
+    check, use the centres' Rg). Returns NaN where the law cannot be inverted (Rg <= r, e.g. a single
+    primary).
+    """
+    ratio = float(rg) / float(r_mean)
+    if not np.isfinite(ratio) or ratio <= 1.0 or n <= 0 or k0 <= 0.0:
+        return float("nan")
+    return float(np.log(float(n) / k0) / np.log(ratio))
+
+
+def fit_fractal_ensemble(n, rg, r_mean) -> tuple[float, float]:
+    """Fit (Df, k0) of N = k0 (Rg / r)^Df over an ensemble of aggregates.
+
+    Ordinary least squares of ln N against ln(Rg / r); ``n``, ``rg`` and ``r_mean`` are sequences with
+    one entry per aggregate (``r_mean`` may be a scalar). Needs at least two distinct Rg / r values.
+    Returns (Df, k0).
+    """
+    n = np.asarray(n, dtype=np.float64)
+    ratio = np.asarray(rg, dtype=np.float64) / np.asarray(r_mean, dtype=np.float64)
+    if n.shape != ratio.shape or n.size < 2:
+        raise ValueError("need at least two aggregates with matching n and rg")
+    lx = np.log(ratio)
+    if np.ptp(lx) == 0.0:
+        raise ValueError("all aggregates have the same Rg / r: the law's slope is undetermined")
+    df, ln_k0 = np.polyfit(lx, np.log(n), 1)
+    return float(df), float(np.exp(ln_k0))
+
+
+# ---------------------------------------------------------------------------------------- contacts
+def default_gap(r) -> float:
+    """The reference GUI's neighbour threshold: a surface gap of one tenth of the mean radius (m)."""
+    return float(np.mean(r)) / 10.0
+
+
+def pairs_within_gap(x, r, gap: float, return_gaps: bool = False):
+    """Pairs (i < j) of primaries whose surface gap |x_i - x_j| - r_i - r_j is <= ``gap`` (m).
+
+    Overlapping pairs (negative gap) count. A KD-tree finds every pair within the largest possible centre
+    distance 2 max(r) + gap, then the exact gap filters them. Returns an (K, 2) int array sorted
+    lexicographically, plus the (K,) gaps if ``return_gaps``. Exactly touching spheres have a gap of
+    rounding size: pass a small positive ``gap`` to count them reliably.
+    """
+    x = _positions(x)
+    r = _radii(r, x.shape[0])
+    gap = float(gap)
+    cutoff = 2.0 * r.max() + gap
+    if x.shape[0] < 2 or cutoff <= 0.0:
+        pairs = np.empty((0, 2), dtype=np.int64)
+        return (pairs, np.empty(0)) if return_gaps else pairs
+    pairs = cKDTree(x).query_pairs(cutoff, output_type="ndarray").astype(np.int64)
+    if pairs.size:
+        pairs = np.sort(pairs, axis=1)
+        pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+    gaps = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1) - r[pairs[:, 0]] - r[pairs[:, 1]]
+    keep = gaps <= gap
+    pairs = pairs[keep].reshape(-1, 2)
+    return (pairs, gaps[keep]) if return_gaps else pairs
+
+
+def coordination_number(x, r, gap: float | None = None) -> float:
+    """Mean number of neighbours: 2 * (pairs with surface gap <= ``gap``) / N.
+
+    The reference GUI's definition (overlaps count). ``gap`` defaults to mean(r) / 10, the GUI's
+    threshold. A straight chain of N touching spheres gives 2 (N - 1) / N.
+    """
+    x = _positions(x)
+    r = _radii(r, x.shape[0])
+    gap = default_gap(r) if gap is None else gap
+    return 2.0 * len(pairs_within_gap(x, r, gap)) / x.shape[0]
+
+
+def clusters(x, r, gap: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Connected components of the graph joining primaries with surface gap <= ``gap`` (m).
+
+    Isolated primaries are singleton clusters, as in the reference. ``gap`` defaults to mean(r) / 10.
+    Returns ``(labels, sizes)``: labels (N,) ints in 0..n_clusters-1 (numbered in order of each
+    cluster's lowest primary index, so primary 0 is always in cluster 0) and sizes (n_clusters,) with
+    ``sizes[labels[i]]`` the size of primary i's cluster.
+    """
+    x = _positions(x)
+    r = _radii(r, x.shape[0])
+    gap = default_gap(r) if gap is None else gap
+    n = x.shape[0]
+    pairs = pairs_within_gap(x, r, gap)
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, labels = connected_components(graph, directed=False)
+    # csgraph already numbers components by first appearance; relabel explicitly so the documented
+    # order does not rest on an implementation detail.
+    _, first = np.unique(labels, return_index=True)
+    order = np.argsort(first)
+    remap = np.empty_like(order)
+    remap[order] = np.arange(len(order))
+    labels = remap[labels].astype(np.int64)
+    return labels, np.bincount(labels).astype(np.int64)
+
+
+# ------------------------------------------------------------------------------------------ volumes
+def _lens_volume(d, r1, r2):
+    """Volume shared by two spheres at centre distance d (vectorised)."""
+    d, r1, r2 = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (d, r1, r2)))
+    out = np.zeros(d.shape)
+    inside = d <= np.abs(r1 - r2)
+    out[inside] = _FOUR_THIRDS_PI * np.minimum(r1, r2)[inside] ** 3
+    lens = ~inside & (d < r1 + r2)
+    dl, a, b = d[lens], r1[lens], r2[lens]
+    out[lens] = np.pi * (a + b - dl) ** 2 * (dl**2 + 2.0 * dl * (a + b) - 3.0 * (a - b) ** 2) / (12.0 * dl)
+    return out
+
+
+def aggregate_volume(x, r, subtract_overlaps: bool = True) -> float:
+    """Volume of the primaries (m^3).
+
+    sum_i (4/3) pi r_i^3 minus, with ``subtract_overlaps``, the lens volume of every overlapping pair.
+    That is the exact volume of the union of the spheres as long as no point lies in three or more
+    spheres (a point in k spheres is subtracted k(k-1)/2 times instead of k-1, so triple overlaps make it
+    too small). ``subtract_overlaps=False`` is the reference's N (4/3) pi r^3.
+    """
+    x = _positions(x)
+    r = _radii(r, x.shape[0])
+    vol = float(np.sum(_FOUR_THIRDS_PI * r**3))
+    if subtract_overlaps and x.shape[0] > 1:
+        pairs, gaps = pairs_within_gap(x, r, 0.0, return_gaps=True)
+        pairs = pairs[gaps < 0.0]
+        if len(pairs):
+            d = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1)
+            vol -= float(np.sum(_lens_volume(d, r[pairs[:, 0]], r[pairs[:, 1]])))
+    return vol
+
+
+def _principal_coordinates(x: np.ndarray, scale: float) -> tuple[np.ndarray, int]:
+    """Centred coordinates on the principal axes, and the number of axes with real extent."""
+    c = x - x.mean(axis=0)
+    if x.shape[0] == 1:
+        return c, 0
+    # Eigenvectors of the 3 x 3 scatter matrix rather than an SVD of c: always three axes, even for N < 3.
+    _, axes = np.linalg.eigh(c.T @ c)
+    q = c @ axes[:, ::-1]
+    extent = np.ptp(q, axis=0)
+    # Relative tolerance: a thickness of 1e-9 of the aggregate size changes the Steiner volume by
+    # about as much, so treating it as flat is exact to that order and spares qhull a sliver.
+    tol = 1e-9 * max(extent.max(initial=0.0), scale)
+    return q, int(np.sum(extent > tol))
+
+
+def _steiner_hull_volume(x: np.ndarray, r: float) -> float:
+    """Exact volume of the convex hull of equal spheres: the Minkowski sum of the centres' hull and a ball.
+
+    Steiner: V(P + rB) = V(P) + S(P) r + (r^2 / 2) sum_edges L_e theta_e + (4/3) pi r^3, with theta_e the
+    exterior dihedral angle at edge e (the angle between the two facets' outward normals).
+    """
+    q, rank = _principal_coordinates(x, r)
+    ball = _FOUR_THIRDS_PI * r**3
+    if rank == 0:
+        return ball
+    if rank == 1:
+        return np.pi * r**2 * float(np.ptp(q[:, 0])) + ball
+    if rank == 3:
+        try:
+            hull = ConvexHull(q)
+        except QhullError:
+            rank = 2
+    if rank == 2:
+        hull2 = ConvexHull(q[:, :2])
+        # In 2-D qhull's "volume" is the area and its "area" the perimeter.
+        return 2.0 * r * hull2.volume + 0.5 * np.pi * r**2 * hull2.area + ball
+    normals = hull.equations[:, :3]
+    edge_term = 0.0
+    for k in range(3):
+        nb = hull.neighbors[:, k]
+        once = np.arange(len(nb)) < nb  # each edge is seen from both facets; count it once
+        others = [j for j in range(3) if j != k]
+        a = hull.simplices[once, others[0]]
+        b = hull.simplices[once, others[1]]
+        length = np.linalg.norm(q[a] - q[b], axis=1)
+        n1, n2 = normals[once], normals[nb[once]]
+        # atan2 of sine and cosine, not arccos: coplanar facet pairs (every triangulated flat face) must
+        # give an angle of rounding size, and arccos(1 - eps) is sqrt(2 eps) ~ 1e-8.
+        sin_t = np.linalg.norm(np.cross(n1, n2), axis=1)
+        cos_t = np.einsum("ij,ij->i", n1, n2)
+        edge_term += float(np.sum(length * np.arctan2(sin_t, cos_t)))
+    return hull.volume + hull.area * r + 0.5 * r**2 * edge_term + ball
+
+
+def _fibonacci_sphere(n: int) -> np.ndarray:
+    """n nearly equal-area unit vectors, both poles included (z = +1 for the first, -1 for the last)."""
+    i = np.arange(n, dtype=np.float64)
+    z = 1.0 - 2.0 * i / (n - 1)
+    rho = np.sqrt(np.clip(1.0 - z * z, 0.0, None))
+    phi = i * np.pi * (3.0 - np.sqrt(5.0))
+    return np.column_stack((rho * np.cos(phi), rho * np.sin(phi), z))
+
+
+@lru_cache(maxsize=8)
+def _corrected_sphere_samples(n: int) -> np.ndarray:
+    """Fibonacci samples pushed out radially so that their hull has exactly a unit ball's volume.
+
+    An inscribed polytope always misses volume (about 5.4 / n relative for n points); scaling the
+    vertices by (V_ball / V_polytope)^(1/3) removes that bias exactly for one sphere and, on average,
+    for the spherical parts of any hull.
+    """
+    u = _fibonacci_sphere(n)
+    return u * (_FOUR_THIRDS_PI / ConvexHull(u).volume) ** (1.0 / 3.0)
+
+
+def _sampled_hull_volume(x: np.ndarray, r: np.ndarray, n_points: int) -> float:
+    keep = np.ones(x.shape[0], dtype=bool)
+    q, rank = _principal_coordinates(x, r.max())
+    if rank == 3:
+        # A sphere inside the hull of the others adds nothing. The kept spheres contain balls of radius
+        # min(r) at every vertex of the centres' hull H, so their hull contains H + min(r) B; a sphere
+        # whose centre lies at depth >= r_i - min(r) inside H is therefore inside it too.
+        try:
+            hull = ConvexHull(q)
+            depth = -(q @ hull.equations[:, :3].T + hull.equations[:, 3]).max(axis=1)
+            keep = depth < (r - r.min()) * (1.0 + 1e-12) + 1e-12 * r.max()
+            keep[hull.vertices] = True
+        except QhullError:
+            pass
+    u = _corrected_sphere_samples(int(n_points))
+    pts = (q[keep, None, :] + r[keep, None, None] * u[None, :, :]).reshape(-1, 3)
+    return float(ConvexHull(pts).volume)
+
+
+def convex_hull_volume(x, r, *, method: str = "auto", n_points: int = 2048) -> float:
+    """Volume (m^3) of the convex hull of the spheres (not of their centres).
+
+    ``method="exact"`` (monodisperse only) uses the Steiner formula for the Minkowski sum of the centres'
+    hull with a ball: exact to rounding, degenerate (single, collinear, coplanar) aggregates included.
+    ``method="sampled"`` samples ``n_points`` points per sphere on a Fibonacci lattice (both poles
+    included; unlike the reference's 32 x 32 polar grid, which crowds the north pole and never samples
+    the south one) and takes scipy's ConvexHull. The points sit on a sphere slightly larger than r, chosen
+    so that one sphere's sampled hull has exactly its volume. That leaves the flat and cylindrical parts of
+    an aggregate's hull pushed out by about 0.9e-3 r at 2048 points, so the volume comes out high by 0 to
+    1e-3 relative (error about 1.75 / n_points on a flat plate, the worst case; about 3.5e-4 on chains,
+    fractal and compact aggregates; measured against the exact formula and the analytic hull of two
+    unequal spheres). ``"auto"`` is exact for monodisperse aggregates, sampled otherwise.
+    """
+    x = _positions(x)
+    r = _radii(r, x.shape[0])
+    mono = _is_monodisperse(r)
+    if method == "auto":
+        method = "exact" if mono else "sampled"
+    if method == "exact":
+        if not mono:
+            raise ValueError('method="exact" needs equal radii; use "sampled" or "auto"')
+        return float(_steiner_hull_volume(x, float(r.mean())))
+    if method == "sampled":
+        if n_points < 4:
+            raise ValueError("n_points must be at least 4")
+        return _sampled_hull_volume(x, r, n_points)
+    raise ValueError(f'method must be "auto", "exact" or "sampled", got {method!r}')
+
+
+def convexity_3d(x, r, *, method: str = "auto", n_points: int = 2048, subtract_overlaps: bool = True) -> float:
+    """3-D convexity: aggregate volume / volume of the convex hull of the spheres (dimensionless, <= 1).
+
+    Numerator: :func:`aggregate_volume` (pairwise lens overlaps subtracted unless ``subtract_overlaps``
+    is False, which reproduces the reference). Denominator: :func:`convex_hull_volume` (see there for
+    ``method`` and ``n_points``). One sphere gives 1 (exact for the default method; 1 to rounding with
+    ``"sampled"`` too). The reference samples a 32 x 32 grid without correction, so its hull is too
+    small and its convexity slightly too high.
+    """
+    return aggregate_volume(x, r, subtract_overlaps) / convex_hull_volume(x, r, method=method, n_points=n_points)
+
+
+# --------------------------------------------------------------------------------------- projections
+def _project(x, plane: str) -> np.ndarray:
+    if plane not in PLANES:
+        raise ValueError(f"plane must be one of {sorted(PLANES)}, got {plane!r}")
+    return _positions(x)[:, list(PLANES[plane])]
+
+
+def _arc_integral(cx, cy, rad, t1, t2):
+    """(1/2) of the contour integral of (x dy - y dx) along a circle arc from angle t1 to t2 (ccw)."""
+    return 0.5 * (rad * rad * (t2 - t1) + rad * cx * (np.sin(t2) - np.sin(t1)) - rad * cy * (np.cos(t2) - np.cos(t1)))
+
+
+def _disc_union_area(c: np.ndarray, r: np.ndarray) -> float:
+    """Exact area of a union of discs by Green's theorem over the uncovered boundary arcs."""
+    n = c.shape[0]
+    c = c - c.mean(axis=0)  # keeps the arc terms, which cancel in the sum, of modest size
+    eps = 1e-12 * r.max()
+    pairs = np.empty((0, 2), dtype=np.int64)
+    if n > 1:
+        pairs = cKDTree(c).query_pairs(2.0 * r.max(), output_type="ndarray").astype(np.int64)
+    i, j = pairs[:, 0], pairs[:, 1]
+    d = np.linalg.norm(c[i] - c[j], axis=1)
+    near = d < r[i] + r[j]
+    i, j, d = i[near], j[near], d[near]
+    covered = np.zeros(n, dtype=bool)
+    # Disc a lies inside disc b if d + r_a <= r_b; identical discs (stacked spheres in a projection) each
+    # lie inside the other, and the one with the lower index is kept.
+    i_in_j = d + r[i] <= r[j] + eps
+    j_in_i = d + r[j] <= r[i] + eps
+    covered[i[i_in_j & ~(j_in_i & (i < j))]] = True
+    covered[j[j_in_i & ~(i_in_j & (j < i))]] = True
+    live = ~covered[i] & ~covered[j] & ~i_in_j & ~j_in_i
+    # Each crossing pair covers an arc of both circles; gather them per circle.
+    owner = np.concatenate((i[live], j[live]))
+    other = np.concatenate((j[live], i[live]))
+    dd = np.concatenate((d[live], d[live]))
+    delta = c[other] - c[owner]
+    centre_angle = np.arctan2(delta[:, 1], delta[:, 0])
+    ro, rt = r[owner], r[other]
+    half = np.arccos(np.clip((ro * ro + dd * dd - rt * rt) / (2.0 * ro * dd), -1.0, 1.0))
+    order = np.argsort(owner, kind="stable")
+    owner, centre_angle, half = owner[order], centre_angle[order], half[order]
+    bounds = np.searchsorted(owner, np.arange(n + 1))
+    two_pi = 2.0 * np.pi
+    area = 0.0
+    for k in range(n):
+        if covered[k]:
+            continue
+        cx, cy, rk = c[k, 0], c[k, 1], r[k]
+        lo, hi = bounds[k], bounds[k + 1]
+        if lo == hi:
+            area += np.pi * rk * rk
+            continue
+        start = np.mod(centre_angle[lo:hi] - half[lo:hi], two_pi)
+        stop = start + 2.0 * half[lo:hi]
+        # Unroll intervals that wrap past 2 pi into [0, 2 pi) pieces, then merge.
+        wrap = stop > two_pi
+        s = np.concatenate((start, np.zeros(wrap.sum())))
+        e = np.concatenate((np.minimum(stop, two_pi), stop[wrap] - two_pi))
+        idx = np.argsort(s)
+        s, e = s[idx], e[idx]
+        reach = np.maximum.accumulate(e)
+        # Uncovered arcs are the gaps between the running reach of the sorted intervals.
+        gap_start = np.concatenate(([0.0], reach))
+        gap_stop = np.concatenate((s, [two_pi]))
+        open_ = gap_stop > gap_start
+        area += float(np.sum(_arc_integral(cx, cy, rk, gap_start[open_], gap_stop[open_])))
+    return float(area)
+
+
+def _steiner_hull_area(c: np.ndarray, r: float) -> float:
+    """Exact area of the convex hull of equal discs: A(P) + perimeter(P) r + pi r^2."""
+    q, rank = _principal_coordinates(c, r)
+    disc = np.pi * r * r
+    if rank == 0:
+        return disc
+    if rank == 2:
+        try:
+            hull = ConvexHull(q)
+            return hull.volume + hull.area * r + disc
+        except QhullError:
+            pass
+    return 2.0 * float(np.ptp(q[:, 0])) * r + disc
+
+
+@lru_cache(maxsize=8)
+def _corrected_circle_samples(m: int) -> np.ndarray:
+    """m points on a circle pushed out so their polygon has exactly the unit disc's area."""
+    t = 2.0 * np.pi * np.arange(m) / m
+    scale = np.sqrt(np.pi / (0.5 * m * np.sin(2.0 * np.pi / m)))
+    return scale * np.column_stack((np.cos(t), np.sin(t)))
+
+
+def projected_union_area(x, r, plane: str = "xy") -> float:
+    """Area (m^2) of the union of the primaries' projected discs on ``plane``; exact to rounding."""
+    c = _project(x, plane)
+    return _disc_union_area(c, _radii(r, c.shape[0]))
+
+
+def projected_hull_area(x, r, plane: str = "xy", *, n_boundary: int = 512) -> float:
+    """Area (m^2) of the convex hull of the projected discs on ``plane``.
+
+    Exact (2-D Steiner formula) for equal radii. Otherwise ``n_boundary`` points per disc circle, pushed
+    out so that one disc's polygon has exactly the disc's area; relative error below 1e-5 at 512.
+    """
+    c = _project(x, plane)
+    r = _radii(r, c.shape[0])
+    if _is_monodisperse(r):
+        return float(_steiner_hull_area(c, float(r.mean())))
+    u = _corrected_circle_samples(int(n_boundary))
+    c = c - c.mean(axis=0)
+    pts = (c[:, None, :] + r[:, None, None] * u[None, :, :]).reshape(-1, 2)
+    return float(ConvexHull(pts).volume)
+
+
+def convexity_2d(x, r, plane: str = "xy", *, n_boundary: int = 512) -> float:
+    """2-D convexity of the projection on ``plane`` ("xy", "xz" or "yz"): projected area / hull area.
+
+    Projected area: the exact area of the union of the projected discs (overlaps counted once).
+    Hull area: the convex hull of the discs (not of their centres), see :func:`projected_hull_area`.
+    One disc gives 1 (exact for monodisperse input, 1e-5 otherwise). Not in the reference (our definition,
+    following what TEM/SEM studies of restructured soot report).
+    """
+    return projected_union_area(x, r, plane) / projected_hull_area(x, r, plane, n_boundary=n_boundary)
+
+
+def convexity_2d_all(x, r, *, n_boundary: int = 512) -> dict:
+    """2-D convexity on the xy, xz and yz planes and their mean: ``{"xy", "xz", "yz", "mean"}``."""
+    out = {p: convexity_2d(x, r, p, n_boundary=n_boundary) for p in PLANES}
+    out["mean"] = float(np.mean([out[p] for p in PLANES]))
+    return out
+
+
+# --------------------------------------------------------------------------------------------- misc
+def bounding_box(x, r) -> dict:
+    """Axis-aligned box enclosing the spheres (m): ``{"min": (3,), "max": (3,), "extent": (3,)}``."""
+    x = _positions(x)
+    r = _radii(r, x.shape[0])
+    lo = (x - r[:, None]).min(axis=0)
+    hi = (x + r[:, None]).max(axis=0)
+    return {"min": lo, "max": hi, "extent": hi - lo}
+
+
+def neck_fraction(n_necks, n_initial) -> float:
+    """Necking fraction: current neck count over the initial one; NaN when there were no necks."""
+    if n_initial == 0:
+        return float("nan")
+    return float(n_necks) / float(n_initial)
