@@ -1,0 +1,494 @@
+"""H5MD 1.1 trajectory files (https://www.nongnu.org/h5md/h5md.html), written and read with h5py.
+
+Layout::
+
+    /h5md                          attrs version=[1, 1]; author (name), creator (name="sootdem", version)
+    /particles/primaries/box       attrs dimension=3, boundary=["none", "none", "none"]
+    /particles/primaries/<element> position, velocity, angular_velocity, force, radius, id:
+                                   groups with step [frame], time [frame] and value [frame][N](3)
+    /connectivity/necks            step, time, value [frame][capacity][2] int64, -1 in unused rows;
+                                   attr particles_group (object reference to /particles/primaries)
+    /connectivity/neck_data/<name> step, time, value [frame][capacity], NaN in unused rows
+    /observables/<name>            step, time, value [frame] or [frame][D]; each observable has its own
+                                   sampling (the AFM force curve is sampled far more often than frames)
+    /parameters                    dataset deck (resolved deck TOML), attrs sootdem_version, rng_seed,
+                                   command_line
+
+Every element has its own step/time datasets (H5MD allows them to be shared by hard links; separate ones
+keep truncation on resume a per-element operation). The file is flushed after every append, so a run that
+dies leaves every frame it already reported readable.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+__all__ = ["TrajectoryWriter", "TrajectoryReader", "OBSERVABLE_UNITS", "NECK_DATA_UNITS", "observable_unit"]
+
+H5MD_VERSION = (1, 1)
+PARTICLES = "particles/primaries"
+NECKS = "connectivity/necks"
+NECK_DATA = "connectivity/neck_data"
+OBSERVABLES = "observables"
+
+# Units of the observables the modes write; names not listed fall back on observable_unit's suffix rules.
+OBSERVABLE_UNITS: dict[str, str] = {
+    "kinetic_energy": "J",
+    "kinetic_energy_translational": "J",
+    "kinetic_energy_rotational": "J",
+    "potential_energy": "J",
+    "total_energy": "J",
+    "dissipated_energy": "J",
+    "external_work": "J",
+    "radius_of_gyration": "m",
+    "center_of_mass": "m",
+    "bounding_box": "m",
+    "momentum": "kg m s-1",
+    "angular_momentum": "kg m2 s-1",
+    "coordination_number": "",
+    "neck_count": "",
+    "broken_neck_count": "",
+    "cluster_count": "",
+    "fractal_dimension": "",
+    "fractal_prefactor": "",
+    "convexity": "",
+    "tip_force": "N",
+    "tip_z": "m",
+    "tip_velocity": "m s-1",
+    "substrate_force": "N",
+    "applied_force": "N",
+    "max_overlap": "m",
+}
+NECK_DATA_UNITS: dict[str, str] = {
+    "strength": "J",
+    "strain_energy": "J",
+    "energy": "J",
+    "energy_tensile": "J",
+    "energy_normal": "J",
+    "energy_shear": "J",
+    "energy_tangential": "J",
+    "energy_rolling": "J",
+    "energy_torsional": "J",
+    "psi_n": "J",
+    "psi_t": "J",
+    "psi_r": "J",
+    "psi_o": "J",
+    "length": "m",
+    "gap": "m",
+}
+
+_SUFFIX_UNITS = (("energy", "J"), ("_work", "J"), ("_force", "N"), ("_torque", "N m"), ("_z", "m"),
+                 ("_position", "m"), ("_velocity", "m s-1"), ("_count", ""))
+
+
+def observable_unit(name: str, table: Mapping[str, str] = OBSERVABLE_UNITS) -> str | None:
+    """The SI unit of a named quantity, or None when sootdem does not know it."""
+    if name in table:
+        return table[name]
+    for suffix, unit in _SUFFIX_UNITS:
+        if name.endswith(suffix) or name.startswith(suffix.strip("_") + "_"):
+            return unit
+    return None
+
+
+def _check_name(name: str) -> str:
+    if not name or "/" in name or name.startswith("."):
+        raise ValueError(f"invalid element name {name!r}")
+    return name
+
+
+def _rows_chunk(rows: int, row_bytes: int) -> int:
+    # Chunks of about 1 MiB: large enough for fast sequential reads, small enough that reading one frame
+    # of a big aggregate does not pull in much more than that frame.
+    return int(max(1, min(rows, (1 << 20) // max(row_bytes, 1))))
+
+
+class TrajectoryWriter:
+    """Append frames and observables to an H5MD 1.1 file.
+
+    ``append=True`` reopens an existing trajectory for a resumed run; call :meth:`truncate_after` with the
+    checkpoint's step so that frames written after the checkpoint (and lost from the state) go away, and the
+    resumed file equals an uninterrupted one.
+    """
+
+    PARTICLE_UNITS = {"position": "m", "velocity": "m s-1", "angular_velocity": "rad s-1", "force": "N",
+                      "radius": "m", "id": None}
+    OBSERVABLE_UNITS = OBSERVABLE_UNITS
+    NECK_DATA_UNITS = NECK_DATA_UNITS
+
+    def __init__(self, path: str | os.PathLike, n_particles: int, *, parameters_toml: str, version: str,
+                 seed: int, command_line: str, author: str = "sootdem user", neck_capacity: int | None = None,
+                 append: bool = False):
+        import h5py
+
+        self.path = Path(path)
+        self.n = int(n_particles)
+        self._units: dict[str, str] = {}
+        if append:
+            if not self.path.exists():
+                raise FileNotFoundError(f"cannot resume: trajectory {self.path} does not exist")
+            self.file = h5py.File(self.path, "r+")
+            if "h5md" not in self.file or PARTICLES not in self.file:
+                self.file.close()
+                raise ValueError(f"{self.path} is not a sootdem H5MD trajectory")
+            pos = self.file.get(PARTICLES + "/position/value")
+            if pos is not None and pos.shape[1] != self.n:
+                held = pos.shape[1]
+                self.file.close()
+                raise ValueError(f"{self.path} holds {held} particles, the run has {self.n}")
+            necks = self.file.get(NECKS + "/value")
+            self.neck_capacity = None if necks is None else int(necks.shape[1])
+            if self.neck_capacity is None and neck_capacity is not None:
+                self.neck_capacity = int(neck_capacity)
+            return
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.file = h5py.File(self.path, "w")
+        self.neck_capacity = None if neck_capacity is None else int(neck_capacity)
+        f = self.file
+        h5md = f.create_group("h5md")
+        h5md.attrs["version"] = np.array(H5MD_VERSION, dtype=np.int32)
+        h5md.create_group("author").attrs["name"] = author
+        creator = h5md.create_group("creator")
+        creator.attrs["name"] = "sootdem"
+        creator.attrs["version"] = version
+        particles = f.create_group(PARTICLES)
+        box = particles.create_group("box")
+        box.attrs["dimension"] = np.int32(3)
+        # The aggregate lives in open space: no box edges, and H5MD says so with "none" on every axis.
+        box.attrs["boundary"] = np.array([b"none"] * 3, dtype="S4")
+        f.create_group("connectivity")
+        f.create_group(OBSERVABLES)
+        params = f.create_group("parameters")
+        params.create_dataset("deck", data=parameters_toml, dtype=h5py.string_dtype("utf-8"))
+        params.attrs["sootdem_version"] = version
+        params.attrs["rng_seed"] = np.int64(seed)
+        params.attrs["command_line"] = command_line
+        if self.neck_capacity is not None:
+            self._neck_group(self.neck_capacity)
+        f.flush()
+
+    # ---------------------------------------------------------------------------------------------------
+    # element helpers
+
+    def _element(self, path: str, tail: tuple[int, ...], dtype, unit: str | None, fill=None,
+                 growable_axis1: bool = False, scalar_chunk: int = 1):
+        """Get or create a time-dependent element (group with step, time, value)."""
+        existing = self.file.get(path)
+        if existing is not None:
+            return existing
+        group = self.file.require_group(path)
+        group.create_dataset("step", shape=(0,), maxshape=(None,), dtype=np.int64, chunks=(1024,))
+        time = group.create_dataset("time", shape=(0,), maxshape=(None,), dtype=np.float64, chunks=(1024,))
+        time.attrs["unit"] = "s"
+        maxshape = (None,) + tuple(None if (growable_axis1 and k == 0) else t for k, t in enumerate(tail))
+        item = np.dtype(dtype).itemsize
+        if tail:
+            rows = tail[0]
+            row_bytes = item * int(np.prod(tail[1:], dtype=np.int64)) if len(tail) > 1 else item
+            chunk_rows = _rows_chunk(max(rows, 64 if growable_axis1 else 1), row_bytes)
+            chunks = (1, chunk_rows) + tuple(tail[1:])
+        else:
+            chunks = (scalar_chunk,)
+        value = group.create_dataset("value", shape=(0,) + tuple(tail), maxshape=maxshape, dtype=dtype,
+                                     chunks=chunks, fillvalue=fill)
+        if unit is not None:
+            value.attrs["unit"] = unit
+            # H5MD puts the unit on the value dataset; the copy on the group serves tools that look there.
+            group.attrs["unit"] = unit
+        return group
+
+    @staticmethod
+    def _append(group, step, time, value) -> None:
+        steps = group["step"]
+        count = steps.shape[0]
+        if count and int(steps[count - 1]) >= int(step):
+            raise ValueError(f"{group.name}: step {int(step)} does not come after the last written step "
+                             f"{int(steps[count - 1])} (resuming? call truncate_after first)")
+        for name in ("step", "time", "value"):
+            group[name].resize(count + 1, axis=0)
+        steps[count] = step
+        group["time"][count] = time
+        group["value"][count] = value
+
+    @staticmethod
+    def _append_many(group, steps_new: np.ndarray, times_new: np.ndarray, values: np.ndarray) -> None:
+        steps = group["step"]
+        count = steps.shape[0]
+        m = steps_new.shape[0]
+        if m == 0:
+            return
+        if np.any(np.diff(steps_new) <= 0) or (count and int(steps[count - 1]) >= int(steps_new[0])):
+            raise ValueError(f"{group.name}: steps must increase (resuming? call truncate_after first)")
+        for name in ("step", "time", "value"):
+            group[name].resize(count + m, axis=0)
+        steps[count:] = steps_new
+        group["time"][count:] = times_new
+        group["value"][count:] = values
+
+    def _neck_group(self, capacity: int):
+        created = NECKS not in self.file
+        group = self._element(NECKS, (capacity, 2), np.int64, None, fill=np.int64(-1), growable_axis1=True)
+        if created:
+            # H5MD asks for an object reference; the path copy is for readers that cannot follow one.
+            group.attrs["particles_group"] = self.file[PARTICLES].ref
+            group.attrs["particles_group_path"] = "/" + PARTICLES
+        return group
+
+    def _grow_necks(self, needed: int) -> None:
+        """Resize axis 1 of the neck element and of every neck-data element to at least ``needed`` rows."""
+        capacity = self.neck_capacity or 0
+        if needed <= capacity and NECKS in self.file:
+            return
+        new_capacity = max(needed, capacity)
+        if NECKS not in self.file:
+            self._neck_group(new_capacity)
+        else:
+            self.file[NECKS + "/value"].resize(new_capacity, axis=1)
+            if NECK_DATA in self.file:
+                for name in self.file[NECK_DATA]:
+                    self.file[f"{NECK_DATA}/{name}/value"].resize(new_capacity, axis=1)
+        self.neck_capacity = new_capacity
+
+    # ---------------------------------------------------------------------------------------------------
+    # public API
+
+    def append_frame(self, step: int, time: float, positions, velocities=None, angular_velocities=None,
+                     radius=None, ids=None, necks=None, neck_data: Mapping[str, Any] | None = None,
+                     observables: Mapping[str, Any] | None = None, *, forces=None,
+                     unit: Mapping[str, str] | None = None) -> None:
+        """Append one frame. Arrays are SI (m, m s-1, rad s-1, N); ``necks`` (K,2) with ``neck_data`` rows
+        aligned to them; ``observables`` are scalars or small 1-D arrays sampled at this frame."""
+        n = self.n
+        per_particle = (("position", positions, (n, 3), np.float64),
+                        ("velocity", velocities, (n, 3), np.float64),
+                        ("angular_velocity", angular_velocities, (n, 3), np.float64),
+                        ("force", forces, (n, 3), np.float64),
+                        ("radius", radius, (n,), np.float64),
+                        ("id", ids, (n,), np.int64))
+        for name, data, shape, dtype in per_particle:
+            if data is None:
+                continue
+            arr = np.asarray(data, dtype=dtype)
+            if arr.shape != shape:
+                raise ValueError(f"{name} has shape {arr.shape}, expected {shape}")
+            group = self._element(f"{PARTICLES}/{name}", shape, dtype, self.PARTICLE_UNITS[name])
+            self._append(group, step, time, arr)
+        if necks is not None:
+            pairs = np.asarray(necks, dtype=np.int64).reshape(-1, 2)
+            k = pairs.shape[0]
+            self._grow_necks(max(k, self.neck_capacity or 0))
+            cap = self.neck_capacity
+            row = np.full((cap, 2), -1, dtype=np.int64)
+            row[:k] = pairs
+            self._append(self.file[NECKS], step, time, row)
+            for name, values in (neck_data or {}).items():
+                vals = np.asarray(values, dtype=np.float64).reshape(-1)
+                if vals.size != k:
+                    raise ValueError(f"neck data '{name}' has {vals.size} values for {k} necks")
+                uname = (unit or {}).get(name, observable_unit(name, self.NECK_DATA_UNITS))
+                group = self._element(f"{NECK_DATA}/{_check_name(name)}", (cap,), np.float64, uname,
+                                      fill=np.nan, growable_axis1=True)
+                if group["value"].shape[1] < cap:
+                    group["value"].resize(cap, axis=1)
+                data = np.full(group["value"].shape[1], np.nan)
+                data[:k] = vals
+                self._append(group, step, time, data)
+        elif neck_data:
+            raise ValueError("neck_data given without necks")
+        if observables:
+            self._observables(step, time, observables, unit, flush=False)
+        self.file.flush()
+
+    def append_observables(self, step, time, values: Mapping[str, Any],
+                           unit: Mapping[str, str] | None = None) -> None:
+        """Append observables sampled on their own schedule.
+
+        ``step`` and ``time`` are scalars (one sample) or 1-D arrays of M samples, in which case every value is
+        an (M,) or (M, D) array; batching keeps a force curve of 10^4 points from costing 10^4 flushes.
+        """
+        self._observables(step, time, values, unit, flush=True)
+
+    def _observables(self, step, time, values, unit, flush: bool) -> None:
+        steps = np.asarray(step)
+        batch = steps.ndim == 1
+        for name, value in values.items():
+            arr = np.asarray(value, dtype=np.float64)
+            tail = arr.shape[1:] if batch else arr.shape
+            if len(tail) > 1:
+                raise ValueError(f"observable '{name}' must be a scalar or a 1-D array per sample")
+            uname = (unit or {}).get(name, observable_unit(name, self.OBSERVABLE_UNITS))
+            group = self._element(f"{OBSERVABLES}/{_check_name(name)}", tuple(tail), np.float64, uname,
+                                  scalar_chunk=4096)
+            if group["value"].shape[1:] != tuple(tail):
+                raise ValueError(f"observable '{name}' changed shape from {group['value'].shape[1:]} to {tail}")
+            if batch:
+                self._append_many(group, steps.astype(np.int64), np.asarray(time, dtype=np.float64).reshape(-1),
+                                  arr)
+            else:
+                self._append(group, int(steps), float(time), arr)
+        if flush:
+            self.file.flush()
+
+    def truncate_after(self, step: int) -> None:
+        """Drop every sample with a step greater than ``step`` from every element."""
+        groups = []
+
+        def visit(name, obj):
+            import h5py
+
+            if isinstance(obj, h5py.Group) and "step" in obj and "value" in obj and "time" in obj:
+                groups.append(obj)
+
+        self.file.visititems(visit)
+        for group in groups:
+            keep = int(np.searchsorted(group["step"][()], step, side="right"))
+            for name in ("step", "time", "value"):
+                if group[name].shape[0] > keep:
+                    group[name].resize(keep, axis=0)
+        self.file.flush()
+
+    def flush(self) -> None:
+        self.file.flush()
+
+    def close(self) -> None:
+        if getattr(self, "file", None) is not None and self.file.id.valid:
+            self.file.flush()
+            self.file.close()
+
+    def __enter__(self) -> "TrajectoryWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class TrajectoryReader:
+    """Read an H5MD trajectory written by :class:`TrajectoryWriter` (frames are indexed by position samples).
+
+    The file is opened without HDF5 file locking so that a trajectory can be inspected while a run is still
+    appending to it; what the writer has flushed is consistent.
+    """
+
+    def __init__(self, path: str | os.PathLike):
+        import h5py
+
+        self.path = Path(path)
+        try:
+            self.file = h5py.File(self.path, "r", locking=False)
+        except (TypeError, ValueError):  # pragma: no cover - HDF5 builds without the locking switch
+            self.file = h5py.File(self.path, "r")
+        if "h5md" not in self.file or PARTICLES + "/position" not in self.file:
+            self.file.close()
+            raise ValueError(f"{self.path} is not an H5MD trajectory with /{PARTICLES}/position")
+        self._pos = self.file[PARTICLES + "/position"]
+
+    @property
+    def n_particles(self) -> int:
+        return int(self._pos["value"].shape[1])
+
+    @property
+    def n_frames(self) -> int:
+        return int(self._pos["step"].shape[0])
+
+    @property
+    def steps(self) -> np.ndarray:
+        return self._pos["step"][()]
+
+    @property
+    def times(self) -> np.ndarray:
+        return self._pos["time"][()]
+
+    def __len__(self) -> int:
+        return self.n_frames
+
+    @staticmethod
+    def _index(group, step: int) -> int | None:
+        steps = group["step"][()]
+        k = int(np.searchsorted(steps, step))
+        return k if k < steps.shape[0] and int(steps[k]) == step else None
+
+    def frame(self, k: int) -> dict:
+        """Frame ``k`` (negative counts from the end): arrays in SI, ``None`` where not written."""
+        n = self.n_frames
+        if k < 0:
+            k += n
+        if not 0 <= k < n:
+            raise IndexError(f"frame {k} out of range ({n} frames)")
+        step = int(self._pos["step"][k])
+        out: dict[str, Any] = {"step": step, "time": float(self._pos["time"][k])}
+        names = {"positions": "position", "velocities": "velocity", "angular_velocities": "angular_velocity",
+                 "forces": "force", "radius": "radius", "ids": "id"}
+        for key, name in names.items():
+            group = self.file.get(f"{PARTICLES}/{name}")
+            idx = None if group is None else (k if group is self._pos else self._index(group, step))
+            out[key] = None if idx is None else group["value"][idx]
+        out["necks"] = None
+        out["neck_data"] = {}
+        necks = self.file.get(NECKS)
+        if necks is not None:
+            idx = self._index(necks, step)
+            if idx is not None:
+                rows = necks["value"][idx]
+                valid = (rows >= 0).all(axis=1)
+                out["necks"] = rows[valid]
+                data = self.file.get(NECK_DATA)
+                for name in (data or {}):
+                    group = data[name]
+                    j = self._index(group, step)
+                    if j is not None:
+                        values = group["value"][j]
+                        if values.shape[0] < valid.size:
+                            values = np.concatenate([values, np.full(valid.size - values.shape[0], np.nan)])
+                        out["neck_data"][name] = values[valid]
+        return out
+
+    def frames(self):
+        for k in range(self.n_frames):
+            yield self.frame(k)
+
+    def observable_names(self) -> list[str]:
+        group = self.file.get(OBSERVABLES)
+        return sorted(group) if group is not None else []
+
+    def observable(self, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        group = self.file.get(f"{OBSERVABLES}/{name}")
+        if group is None:
+            raise KeyError(f"no observable '{name}' in {self.path} (have: {', '.join(self.observable_names())})")
+        return group["step"][()], group["time"][()], group["value"][()]
+
+    def unit(self, element: str) -> str | None:
+        """The unit attribute of an element path such as ``particles/primaries/position`` or ``observables/x``."""
+        dset = self.file.get(element.strip("/") + "/value")
+        if dset is None:
+            return None
+        unit = dset.attrs.get("unit")
+        return unit.decode() if isinstance(unit, bytes) else unit
+
+    def parameters(self) -> dict:
+        params = self.file.get("parameters")
+        if params is None:
+            return {}
+        out: dict[str, Any] = {}
+        if "deck" in params:
+            out["deck"] = params["deck"].asstr()[()]
+        for key, value in params.attrs.items():
+            if isinstance(value, bytes):
+                value = value.decode()
+            elif isinstance(value, np.generic):
+                value = value.item()
+            out[key] = value
+        return out
+
+    def close(self) -> None:
+        if self.file.id.valid:
+            self.file.close()
+
+    def __enter__(self) -> "TrajectoryReader":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
