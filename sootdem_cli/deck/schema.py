@@ -129,7 +129,7 @@ class Param:
 
     def constraint_text(self) -> str:
         if self.choices:
-            return " | ".join(self.choices)
+            return ", ".join(self.choices)
         return self.range.text() if self.range else ""
 
 

@@ -1,0 +1,197 @@
+"""The command line: exit codes, one-line errors, and each command's output."""
+
+from __future__ import annotations
+
+import tomllib
+
+import pytest
+from click.testing import CliRunner
+
+import sootdem_cli.modes
+from sootdem_cli import __version__
+from sootdem_cli.cli import main
+from sootdem_cli.errors import RunError
+
+DECK = """\
+mode = "restructure"
+
+[run]
+dt = 5e-14
+t_tot = 5e-10
+n_dumps = 10
+
+[aggregate]
+path = "agg.vtk"
+
+[coating]
+f_coat_max = 1e-11
+f_coat_cutoff = 5.6e-8
+"""
+
+
+@pytest.fixture
+def runner():
+    return CliRunner()
+
+
+@pytest.fixture
+def deck(tmp_path):
+    (tmp_path / "agg.vtk").write_text("")
+    path = tmp_path / "example.toml"
+    path.write_text(DECK)
+    return path
+
+
+def test_version_and_help(runner):
+    result = runner.invoke(main, ["--version"])
+    assert result.exit_code == 0 and __version__ in result.output
+    result = runner.invoke(main, ["--help"])
+    assert result.exit_code == 0
+    for name in ("run", "check", "convert", "params"):
+        assert name in result.output
+        sub = runner.invoke(main, [name, "--help"])
+        assert sub.exit_code == 0, name
+        assert "Example" in sub.output and f"sootdem {name}" in sub.output
+
+
+def test_params_lists_keys_with_units(runner):
+    result = runner.invoke(main, ["params", "restructure"])
+    assert result.exit_code == 0
+    assert "| `k_n` | real | N/m |" in result.output
+    assert "f_coat_max" in result.output
+    assert runner.invoke(main, ["params"]).exit_code == 0
+    bad = runner.invoke(main, ["params", "restructur"])
+    assert bad.exit_code == 2
+    assert bad.stderr.startswith("error: ") and "restructure" in bad.stderr
+
+
+def test_check_prints_tables_units_and_derived(runner, deck):
+    result = runner.invoke(main, ["check", str(deck), "--set", "contact.k_n=2e4"])
+    assert result.exit_code == 0, result.output
+    out = result.stdout
+    assert "mode: restructure" in out and "[contact] (effect on)" in out
+    assert "k_n" in out and "N/m" in out and "--set" in out
+    assert "particle mass" in out and "dt_c=2/omega" in out and "ok: the deck is valid" in out
+
+
+def test_check_warns_about_dt_but_exits_zero(runner, deck):
+    result = runner.invoke(main, ["check", str(deck), "--set", "run.dt=5e-13", "--set", "run.dt_check=error"])
+    assert result.exit_code == 0
+    assert "warning: run.dt = 5e-13 s" in result.stdout
+
+
+@pytest.mark.parametrize("args, key", [
+    (["--set", "contact.k_n=-1"], "contact.k_n"),
+    (["--set", "contact.k_nn=1"], "contact.k_nn"),
+    (["--set", "run.n_dumps=2.5"], "run.n_dumps"),
+    (["--set", "contact.k_n"], None),
+])
+def test_bad_values_exit_2_with_one_line(runner, deck, args, key):
+    for command in ("check", "run"):
+        result = runner.invoke(main, [command, str(deck), *args])
+        assert result.exit_code == 2, result.output
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: ")
+        if key:
+            assert key in lines[0]
+        assert "Traceback" not in result.output
+
+
+def test_deck_errors_name_file_and_key(runner, tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text(DECK.replace("n_dumps = 10", "n_dumps = 10\nskinn = 1e-9"))
+    (tmp_path / "agg.vtk").write_text("")
+    result = runner.invoke(main, ["check", str(path)])
+    assert result.exit_code == 2
+    assert f"error: {path}:7: run.skinn: unknown key" in result.stderr and "run.skin" in result.stderr
+    path.write_text("mode = \n")
+    result = runner.invoke(main, ["check", str(path)])
+    assert result.exit_code == 2 and f"{path}:1" in result.stderr and "malformed TOML" in result.stderr
+    result = runner.invoke(main, ["check", str(tmp_path / "missing.toml")])
+    assert result.exit_code == 2 and "deck not found" in result.stderr
+
+
+def test_usage_errors_exit_2(runner):
+    assert runner.invoke(main, ["run"]).exit_code == 2
+    assert runner.invoke(main, ["frobnicate"]).exit_code == 2
+    assert runner.invoke(main, ["check", "x.toml", "--bogus"]).exit_code == 2
+
+
+def test_run_writes_resolved_deck_and_prints_summary(runner, deck, monkeypatch):
+    seen = {}
+
+    def fake_run_deck(d, outdir, quiet=False, argv=None):
+        seen.update(deck=d, outdir=outdir, quiet=quiet, argv=argv)
+        assert (outdir / "deck.toml").is_file()
+        return {"n_steps": 10000, "rg_final": 1.5e-7, "necks": {"initial": 10, "final": 8}}
+
+    monkeypatch.setattr(sootdem_cli.modes, "run_deck", fake_run_deck)
+    result = runner.invoke(main, ["run", str(deck), "--set", "neck.frac_necks=0.5"])
+    assert result.exit_code == 0, result.output
+    outdir = deck.parent / "example"
+    assert seen["outdir"] == outdir and seen["quiet"] is False and isinstance(seen["argv"], list)
+    assert seen["deck"].get("neck", "frac_necks") == 0.5
+    resolved = tomllib.loads((outdir / "deck.toml").read_text())
+    assert resolved["neck"]["frac_necks"] == 0.5 and resolved["contact"]["k_n"] == 1e4
+    assert "rg_final: 1.5e-07" in result.stdout and "initial: 10" in result.stdout
+
+    other = deck.parent / "elsewhere" / "run1"
+    result = runner.invoke(main, ["run", str(deck), "-o", str(other), "--quiet"])
+    assert result.exit_code == 0 and seen["quiet"] is True and seen["outdir"] == other
+    assert (other / "deck.toml").is_file() and result.stdout == ""
+
+
+def test_run_failures_exit_1_without_traceback(runner, deck, monkeypatch):
+    def failing(exc):
+        def run_deck(*_a, **_k):
+            raise exc
+        return run_deck
+
+    monkeypatch.setattr(sootdem_cli.modes, "run_deck", failing(RunError("non-finite positions at step 12")))
+    result = runner.invoke(main, ["run", str(deck)])
+    assert result.exit_code == 1
+    assert result.stderr.startswith("error: non-finite positions at step 12") and "hint:" in result.stderr
+    assert "Traceback" not in result.output
+
+    monkeypatch.setattr(sootdem_cli.modes, "run_deck", failing(ValueError("boom")))
+    result = runner.invoke(main, ["run", str(deck)])
+    assert result.exit_code == 1 and "error: ValueError: boom" in result.stderr
+    assert "Traceback" not in result.output
+
+    monkeypatch.setenv("SOOTDEM_DEBUG", "1")
+    result = runner.invoke(main, ["run", str(deck)])
+    assert result.exit_code == 1 and "Traceback" in result.stderr
+
+
+def test_run_dt_check_error_stops_before_running(runner, deck, monkeypatch):
+    called = []
+    monkeypatch.setattr(sootdem_cli.modes, "run_deck", lambda *a, **k: called.append(1) or {})
+    result = runner.invoke(main, ["run", str(deck), "--set", "run.dt=5e-13", "--set", "run.dt_check=error"])
+    assert result.exit_code == 2 and "run.dt" in result.stderr and not called
+    result = runner.invoke(main, ["run", str(deck), "--set", "run.dt=5e-13"])
+    assert result.exit_code == 0 and called and "warning: run.dt" in result.stderr
+
+
+def test_convert(runner, tmp_path):
+    (tmp_path / "agg.vtk").write_text("")
+    src = tmp_path / "deck.xml"
+    src.write_text('<simulation type="restructuring">\n'
+                   '<let id="dt" type="real">5e-14</let><let id="t_tot" type="real">5e-10</let>\n'
+                   '<let id="n_dumps" type="integer">10</let><let id="aggregate_path" type="path">agg.vtk</let>\n'
+                   '<let id="f_coat_max" type="real">1e-11</let><let id="f_coat_cutoff" type="real">5.6e-8</let>\n'
+                   '<let id="e_crit" type="real">1</let>\n</simulation>\n')
+    out = tmp_path / "out" / "deck.toml"
+    out.parent.mkdir()
+    result = runner.invoke(main, ["convert", str(src), "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "note: e_crit" in result.stderr and "warning" not in result.stderr
+    parsed = tomllib.loads(out.read_text())
+    assert parsed["aggregate"]["path"] == "../agg.vtk" and parsed["mode"] == "restructure"
+    result = runner.invoke(main, ["convert", str(src)])
+    assert result.exit_code == 0 and (tmp_path / "deck.toml").is_file()
+    assert runner.invoke(main, ["convert", str(out)]).exit_code == 2
+    gui = tmp_path / "gui.xml"
+    gui.write_text('<simulation type="gui_restructuring"><let id="dt" type="real">5e-14</let>'
+                   '<let id="dump_period" type="integer">100</let></simulation>')
+    result = runner.invoke(main, ["convert", str(gui)])
+    assert result.exit_code == 0 and "does not validate yet" in result.stderr and "run.t_tot" in result.stderr
