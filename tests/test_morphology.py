@@ -241,6 +241,26 @@ def test_union_area_three_discs_against_raster():
     assert got == pytest.approx(raster, rel=2e-3)
 
 
+def test_union_area_ring_with_hole_against_raster():
+    t = 2 * np.pi * np.arange(12) / 12
+    x = np.column_stack((3 * np.cos(t), 3 * np.sin(t), np.zeros(12)))
+    got = m.projected_union_area(x, 0.9, "xy")
+    g = np.linspace(-4.0, 4.0, 1601)
+    gx, gy = np.meshgrid(g, g)
+    inside = np.zeros_like(gx, dtype=bool)
+    for cx, cy, _ in x:
+        inside |= (gx - cx) ** 2 + (gy - cy) ** 2 <= 0.81
+    assert not inside[800, 800]  # the hole is there
+    assert got == pytest.approx(inside.sum() * (g[1] - g[0]) ** 2, rel=2e-3)
+
+
+def test_sampled_hull_area_within_stated_error():
+    x = chain(20)
+    r = R * (1 + 1e-9 * np.arange(20))  # polydisperse by a hair: takes the sampled path
+    err = m.projected_hull_area(x, r, "xy") / m.projected_hull_area(x, R, "xy") - 1
+    assert 0.0 <= err < 1.3e-5
+
+
 def test_hull_area_two_unequal_discs_vs_analytic():
     r1, r2, d = 2.0, 1.0, 2.5
     x = np.array([[0.0, 0, 0], [d, 0, 0]])

@@ -9,12 +9,12 @@ Accuracy summary (checked by ``tests/test_morphology.py``):
 
 * ``convexity_3d``/``convex_hull_volume``: exact (Steiner formula) for monodisperse aggregates; for
   polydisperse ones a volume-corrected Fibonacci sampling that overestimates the hull volume by 0 to
-  1e-3 relative at the default ``n_points=2048`` (about 3e-4 for fractal and compact aggregates, 8.5e-4
+  1e-3 relative at the default ``n_points=2048`` (2e-4 to 4e-4 for fractal and compact aggregates, 8.5e-4
   for a flat plate, the worst case; the single sphere is exact to rounding), so convexity comes out low
   by as much.
 * ``convexity_2d``: union area exact (boundary-arc integration); hull area exact for monodisperse
-  aggregates, otherwise area-corrected polygon sampling with relative error below 1e-5 for the default
-  ``n_boundary=512``.
+  aggregates, otherwise area-corrected polygon sampling that overestimates the hull area by 0 to 1.3e-5
+  relative at the default ``n_boundary=512`` (the worst case is a straight chain).
 * ``aggregate_volume``: exact when no point lies inside three or more spheres.
 """
 
@@ -357,7 +357,7 @@ def convex_hull_volume(x, r, *, method: str = "auto", n_points: int = 2048) -> f
     the south one) and takes scipy's ConvexHull. The points sit on a sphere slightly larger than r, chosen
     so that one sphere's sampled hull has exactly its volume. That leaves the flat and cylindrical parts of
     an aggregate's hull pushed out by about 0.9e-3 r at 2048 points, so the volume comes out high by 0 to
-    1e-3 relative (error about 1.75 / n_points on a flat plate, the worst case; about 3.5e-4 on chains,
+    1e-3 relative (error about 1.75 / n_points on a flat plate, the worst case; 2e-4 to 4e-4 on chains,
     fractal and compact aggregates; measured against the exact formula and the analytic hull of two
     unequal spheres). ``"auto"`` is exact for monodisperse aggregates, sampled otherwise.
     """
@@ -492,7 +492,9 @@ def projected_hull_area(x, r, plane: str = "xy", *, n_boundary: int = 512) -> fl
     """Area (m^2) of the convex hull of the projected discs on ``plane``.
 
     Exact (2-D Steiner formula) for equal radii. Otherwise ``n_boundary`` points per disc circle, pushed
-    out so that one disc's polygon has exactly the disc's area; relative error below 1e-5 at 512.
+    out so that one disc's polygon has exactly the disc's area; that pushes straight hull edges out by
+    (2 pi / n)^2 / 12 r, so the area comes out high by 0 to 1.3e-5 relative at 512 (a straight chain is
+    the worst case; about 1e-6 for fractal aggregates).
     """
     c = _project(x, plane)
     r = _radii(r, c.shape[0])
@@ -509,7 +511,7 @@ def convexity_2d(x, r, plane: str = "xy", *, n_boundary: int = 512) -> float:
 
     Projected area: the exact area of the union of the projected discs (overlaps counted once).
     Hull area: the convex hull of the discs (not of their centres), see :func:`projected_hull_area`.
-    One disc gives 1 (exact for monodisperse input, 1e-5 otherwise). Not in the reference (our definition,
+    One disc gives 1 (to rounding). Not in the reference (our definition,
     following what TEM/SEM studies of restructured soot report).
     """
     return projected_union_area(x, r, plane) / projected_hull_area(x, r, plane, n_boundary=n_boundary)
