@@ -103,10 +103,8 @@ def _fmt(value: Any) -> str:
 
 
 def _write_text(path: Path, text: str) -> None:
-    # Write beside the target and rename, so that a crash never leaves half a deck behind.
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    from sootdem_cli.io.atomic import atomic_write_text
+    atomic_write_text(path, text)
 
 
 def _print_summary(summary: dict, indent: str = "  ") -> None:

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 from sootdem_cli.deck import schema
-from sootdem_cli.deck.schema import MODES, REQUIRED, TABLES, Param
+from sootdem_cli.deck.schema import MODES, TABLES, Param
 from sootdem_cli.errors import DeckError
 
 DEFAULT = "default"
@@ -63,22 +63,12 @@ class Deck:
         return int(math.floor(self.tables["run"]["t_tot"] / self.tables["run"]["dt"]))
 
     def to_dict(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"mode": self.mode}
-        if self.variant:
-            out["variant"] = self.variant
-        for name, table in TABLES.items():
-            if name in self.tables:
-                values = self.tables[name]
-                out[name] = {k: values[k] for k in table.params if k in values}
-        return out
+        from sootdem_cli.deck.resolved import resolved_dict
+        return resolved_dict(self)
 
     def to_toml(self) -> str:
-        import tomli_w
-
-        from sootdem_cli import __version__
-        head = (f"# Resolved by sootdem {__version__} from {self.path}: every default filled in, "
-                "includes and overrides applied.\n\n")
-        return head + tomli_w.dumps(self.to_dict())
+        from sootdem_cli.deck.resolved import resolved_toml
+        return resolved_toml(self)
 
     def __repr__(self) -> str:
         return f"Deck(path={str(self.path)!r}, mode={self.mode!r}, variant={self.variant!r})"

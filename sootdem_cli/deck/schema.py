@@ -7,7 +7,7 @@ decks so that a user of the XML decks recognises every key (``k_n_substrate`` be
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 MODES = ("generate", "neck", "deposit", "deform", "afm", "restructure")
@@ -411,9 +411,11 @@ def render_markdown(mode: str | None = None) -> str:
             raise KeyError(mode)
         tables = tables_for(chosen[0])
         head = f"# sootdem deck parameters for mode `{chosen[0]}`\n"
-    lines = [head, "`mode = \"...\"` (one of " + ", ".join(MODES) + ", or a reference type name) and "
-             "`include = [\"common.toml\"]` are top-level keys. A table marked *effect* switches its "
-             "physics on by being present.\n"]
+    lines = [head, "Top-level keys: `mode = \"...\"` (one of " + ", ".join(MODES) + ", or a reference type "
+             "name such as `afm_breaking_necks`), optional `variant` (a reference type name of that mode) and "
+             "`include = [\"common.toml\"]`. A table marked *effect* switches its physics on by being "
+             "present; an *always present* table is created with its defaults when the deck omits it (set a "
+             "stiffness or Hamaker constant to 0 to switch that part off). SI units throughout.\n"]
     for t in tables:
         notes = []
         if t.effect:
