@@ -1,0 +1,121 @@
+"""The energy ledger: stored energies of every mechanism, computed at output time from the state.
+
+Together with the dissipation and external work the loop accumulates (params.LEDGER_NAMES), the sum
+kinetic + stored + dissipated - work is conserved up to the integrator's error; every run reports it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from sootdem_cli.engine import params as p
+from sootdem_cli.engine.kernels.facets import closest_point_body, surface_hamaker_energy
+from sootdem_cli.engine.kernels.pair import _coating_antiderivative, coating_energy, hamaker_energy
+from sootdem_cli.engine.kernels.shear import spring_energy
+from sootdem_cli.engine.neighbors import BONDED
+
+STORED_NAMES = ("kinetic_translational", "kinetic_rotational", "contact_elastic", "neck_elastic",
+                "vdw_potential", "coating_potential", "substrate_elastic", "substrate_vdw_potential",
+                "tip_elastic", "tip_vdw_potential", "substrate_coating_potential")
+(E_KT, E_KR, E_CONTACT, E_NECK, E_VDW, E_COAT, E_SUB, E_SUB_VDW, E_TIP, E_TIP_VDW, E_SUB_COAT) = range(11)
+
+
+@njit(cache=True)
+def _body_energy(x, radius, tris, oz, hist, P, base, A, h0, use_vdw, fmax, dc, rate, use_coat):
+    elastic = 0.0
+    vdw = 0.0
+    coat = 0.0
+    for i in range(x.shape[0]):
+        _, _, _, dist = closest_point_body(x[i, 0], x[i, 1], x[i, 2], tris, 0.0, 0.0, oz)
+        r = radius[i]
+        delta = r - dist
+        if delta > 0.0:
+            elastic += 0.5 * P[base + p.K_N] * delta * delta
+            elastic += spring_energy(hist, i, P[base + p.K_T], P[base + p.K_R], P[base + p.K_O])
+        if use_vdw:
+            vdw += surface_hamaker_energy(dist - r, r, A, h0)
+        if use_coat:
+            # The substrate's coating force has no cutoff: its potential is taken to vanish far away.
+            far = 0.5 * fmax * (dc + math.log(2.0) / rate)
+            coat += -(far - _coating_antiderivative(dist, fmax, dc, rate))
+    return elastic, vdw, coat
+
+
+@njit(cache=True)
+def stored_energies(x, v, w, radius, mass, inertia, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive,
+                    sub_tris, tip_tris, body_hist, tip_state, P, IP):
+    out = np.zeros(len(STORED_NAMES))
+    n = x.shape[0]
+    flags = IP[p.FLAGS]
+    for i in range(n):
+        out[E_KT] += 0.5 * mass[i] * (v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2)
+        out[E_KR] += 0.5 * inertia[i] * (w[i, 0] ** 2 + w[i, 1] ** 2 + w[i, 2] ** 2)
+    use_vdw = (flags & p.EFF_VDW) != 0
+    use_coat = (flags & p.EFF_COAT_PAIR) != 0
+    use_contact = (flags & p.EFF_CONTACT) != 0
+    for i in range(n):
+        for s in range(row_start[i], row_start[i + 1]):
+            j = nbr[s]
+            d = math.sqrt((x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2)
+            if use_contact and (pstate[s] & BONDED) == 0:
+                delta = radius[i] + radius[j] - d
+                if delta > 0.0:
+                    out[E_CONTACT] += 0.5 * P[p.CONTACT + p.K_N] * delta * delta
+                    out[E_CONTACT] += spring_energy(hist, s, P[p.CONTACT + p.K_T], P[p.CONTACT + p.K_R],
+                                                    P[p.CONTACT + p.K_O])
+            if use_vdw and d < P[p.VDW_RC]:
+                out[E_VDW] += hamaker_energy(d, radius[i], radius[j], P[p.VDW_A], P[p.VDW_H0], P[p.VDW_RC])
+            if use_coat and d < P[p.COAT_RC]:
+                out[E_COAT] += coating_energy(d, P[p.COAT_FMAX], P[p.COAT_CUT], P[p.COAT_RATE], P[p.COAT_RC])
+    if (flags & p.EFF_NECK) != 0:
+        for k in range(neck_ij.shape[0]):
+            if neck_alive[k]:
+                i = neck_ij[k, 0]
+                j = neck_ij[k, 1]
+                d = math.sqrt((x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2)
+                delta = radius[i] + radius[j] - d
+                out[E_NECK] += 0.5 * P[p.BOND + p.K_N] * delta * delta
+                out[E_NECK] += spring_energy(neck_hist, k, P[p.BOND + p.K_T], P[p.BOND + p.K_R], P[p.BOND + p.K_O])
+    if (flags & p.EFF_SUBSTRATE) != 0:
+        e, u, c = _body_energy(x, radius, sub_tris, 0.0, body_hist[0], P, p.SUBSTRATE, P[p.SUB_A], P[p.SUB_H0],
+                               (flags & p.SUBSTRATE_VDW) != 0, P[p.SCOAT_FMAX], P[p.SCOAT_CUT], P[p.SCOAT_RATE],
+                               (flags & p.EFF_SURF_COAT) != 0)
+        out[E_SUB] = e
+        out[E_SUB_VDW] = u
+        out[E_SUB_COAT] = c
+    if (flags & p.EFF_TIP) != 0:
+        e, u, _ = _body_energy(x, radius, tip_tris, tip_state[p.TS_OFFSET], body_hist[1], P, p.TIP, P[p.TIP_A],
+                               P[p.TIP_H0], (flags & p.TIP_VDW) != 0, 0.0, 0.0, 1.0, False)
+        out[E_TIP] = e
+        out[E_TIP_VDW] = u
+    return out
+
+
+@njit(cache=True)
+def neck_energies(x, radius, neck_ij, neck_hist, neck_alive, P):
+    """Per-neck elastic energies (K, 5): tensile normal, compressive normal, tangential, rolling, torsional.
+
+    True elastic energies 1/2 k xi^2 (the reference's dumps omit the 1/2, quirk 4). The normal spring is
+    split by sign so that compression is reported instead of dropped (quirk 15).
+    """
+    K = neck_ij.shape[0]
+    out = np.zeros((K, 5))
+    for k in range(K):
+        if not neck_alive[k]:
+            continue
+        i = neck_ij[k, 0]
+        j = neck_ij[k, 1]
+        d = math.sqrt((x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2)
+        ext = d - radius[i] - radius[j]
+        e = 0.5 * P[p.BOND + p.K_N] * ext * ext
+        if ext > 0.0:
+            out[k, 0] = e
+        else:
+            out[k, 1] = e
+        for m in range(3):
+            kk = P[p.BOND + p.K_T] if m == 0 else (P[p.BOND + p.K_R] if m == 1 else P[p.BOND + p.K_O])
+            out[k, 2 + m] = 0.5 * kk * (neck_hist[k, m, 0] ** 2 + neck_hist[k, m, 1] ** 2 + neck_hist[k, m, 2] ** 2)
+    return out

@@ -1,0 +1,360 @@
+"""Force evaluation: every active effect of a scene, accumulated into force and torque arrays.
+
+Pair and neck work is split into chunks; each chunk writes its own force buffer (no races, no atomics)
+and the buffers are summed afterwards (the STUMPY pattern). The serial path uses one chunk and writes
+straight into the output, so small systems never pay for starting a parallel region.
+Effects whose bit is not set in IP[FLAGS] are never evaluated; ``cnt`` counts every kernel call.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from sootdem_cli.engine import params as p
+from sootdem_cli.engine.kernels.facets import (closest_point_body, spring_surface, surface_hamaker_force)
+from sootdem_cli.engine.kernels.pair import coating_force, hamaker_force, spring_pair
+from sootdem_cli.engine.neighbors import BONDED, TOUCHING
+
+# Per-chunk accumulator slots.
+A_DAMP = 0
+A_FRIC = 1
+A_WORK = 2
+A_TIP_WORK = 3
+A_TIP_FX = 4
+A_TIP_FY = 5
+A_TIP_FZ = 6
+N_ACC = 8
+
+
+@njit(cache=True)
+def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt, f_out, tq_out, acc, cnt):
+    use_contact = (flags & p.EFF_CONTACT) != 0
+    use_vdw = (flags & p.EFF_VDW) != 0
+    use_coat = (flags & p.EFF_COAT_PAIR) != 0
+    A = P[p.VDW_A]
+    h0 = P[p.VDW_H0]
+    rc_vdw2 = P[p.VDW_RC] ** 2 if use_vdw else -1.0
+    fmax = P[p.COAT_FMAX]
+    dc = P[p.COAT_CUT]
+    rate = P[p.COAT_RATE]
+    rc_coat2 = P[p.COAT_RC] ** 2 if use_coat else -1.0
+    cut2 = max(rc_vdw2, rc_coat2)
+    damp = 0.0
+    fric = 0.0
+    n_contact = 0
+    n_vdw = 0
+    n_coat = 0
+    for i in range(lo, hi):
+        xi0 = x[i, 0]
+        xi1 = x[i, 1]
+        xi2 = x[i, 2]
+        ri = radius[i]
+        for s in range(row_start[i], row_start[i + 1]):
+            j = nbr[s]
+            dx = xi0 - x[j, 0]
+            dy = xi1 - x[j, 1]
+            dz = xi2 - x[j, 2]
+            d2 = dx * dx + dy * dy + dz * dz
+            rsum = ri + radius[j]
+            st = pstate[s]
+            if d2 >= cut2 and d2 >= rsum * rsum and (st & TOUCHING) == 0:
+                continue
+            d = math.sqrt(d2)
+            if d > 0.0:
+                inv = 1.0 / d
+                nx = dx * inv
+                ny = dy * inv
+                nz = dz * inv
+            else:
+                nx = 0.0
+                ny = 0.0
+                nz = 1.0
+            if use_contact and (st & BONDED) == 0:
+                delta = rsum - d
+                if delta > 0.0:
+                    dmp, frc = spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, s, P, p.CONTACT,
+                                           False, dt, f_out, tq_out)
+                    damp += dmp
+                    fric += frc
+                    pstate[s] = st | TOUCHING
+                    n_contact += 1
+                elif (st & TOUCHING) != 0:
+                    # The contact opened: its shear springs relax, their energy is lost as heat.
+                    e = 0.0
+                    for m in range(3):
+                        kk = P[p.CONTACT + p.K_T] if m == 0 else (P[p.CONTACT + p.K_R] if m == 1
+                                                                  else P[p.CONTACT + p.K_O])
+                        e += 0.5 * kk * (hist[s, m, 0] ** 2 + hist[s, m, 1] ** 2 + hist[s, m, 2] ** 2)
+                        hist[s, m, 0] = 0.0
+                        hist[s, m, 1] = 0.0
+                        hist[s, m, 2] = 0.0
+                    fric += e
+                    pstate[s] = st & ~TOUCHING
+            fc = 0.0
+            if d2 < rc_vdw2:
+                fc += hamaker_force(d, ri, radius[j], A, h0)
+                n_vdw += 1
+            if d2 < rc_coat2:
+                fc += coating_force(d, fmax, dc, rate)
+                n_coat += 1
+            if fc != 0.0:
+                f_out[i, 0] -= fc * nx
+                f_out[i, 1] -= fc * ny
+                f_out[i, 2] -= fc * nz
+                f_out[j, 0] += fc * nx
+                f_out[j, 1] += fc * ny
+                f_out[j, 2] += fc * nz
+    acc[A_DAMP] += damp
+    acc[A_FRIC] += fric
+    cnt[p.C_CONTACT] += n_contact
+    cnt[p.C_VDW] += n_vdw
+    cnt[p.C_COAT] += n_coat
+
+
+@njit(cache=True)
+def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P, dt, f_out, tq_out, acc, cnt):
+    """Bonded necks, evaluated whatever the distance of the pair (a neck never leaves a list)."""
+    damp = 0.0
+    n_eval = 0
+    for k in range(k0, k1):
+        if not neck_alive[k]:
+            continue
+        i = neck_ij[k, 0]
+        j = neck_ij[k, 1]
+        dx = x[i, 0] - x[j, 0]
+        dy = x[i, 1] - x[j, 1]
+        dz = x[i, 2] - x[j, 2]
+        d = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if d > 0.0:
+            nx = dx / d
+            ny = dy / d
+            nz = dz / d
+        else:
+            nx = 0.0
+            ny = 0.0
+            nz = 1.0
+        dmp, _ = spring_pair(i, j, nx, ny, nz, radius[i] + radius[j] - d, v, w, vp, wp, radius, neck_hist, k, P,
+                             p.BOND, True, dt, f_out, tq_out)
+        damp += dmp
+        n_eval += 1
+    acc[A_DAMP] += damp
+    cnt[p.C_NECK] += n_eval
+
+
+@njit(cache=True)
+def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, base, A, h0, use_vdw, coat_fmax,
+               coat_cut, coat_rate, use_coat, dt, f, tq, acc, cnt, is_tip):
+    """One rigid body (translated by oz along z, moving at vfz) acting on primaries lo..hi-1."""
+    damp = 0.0
+    fric = 0.0
+    work = 0.0
+    tfx = 0.0
+    tfy = 0.0
+    tfz = 0.0
+    n_eval = 0
+    for i in range(lo, hi):
+        qx, qy, qz, dist = closest_point_body(x[i, 0], x[i, 1], x[i, 2], tris, 0.0, 0.0, oz)
+        r = radius[i]
+        if dist > 0.0:
+            nx = (x[i, 0] - qx) / dist
+            ny = (x[i, 1] - qy) / dist
+            nz = (x[i, 2] - qz) / dist
+        else:
+            nx = 0.0
+            ny = 0.0
+            nz = 1.0
+        fx = 0.0
+        fy = 0.0
+        fz = 0.0
+        delta = r - dist
+        if delta > 0.0:
+            fx, fy, fz, dmp, frc = spring_surface(i, nx, ny, nz, delta, v, w, vp, wp, radius, hist, P, base,
+                                                  vfz, dt, tq)
+            damp += dmp
+            fric += frc
+            touch[i] = 1
+        elif touch[i]:
+            e = 0.0
+            for m in range(3):
+                kk = P[base + p.K_T] if m == 0 else (P[base + p.K_R] if m == 1 else P[base + p.K_O])
+                e += 0.5 * kk * (hist[i, m, 0] ** 2 + hist[i, m, 1] ** 2 + hist[i, m, 2] ** 2)
+                hist[i, m, 0] = 0.0
+                hist[i, m, 1] = 0.0
+                hist[i, m, 2] = 0.0
+            fric += e
+            touch[i] = 0
+        fa = 0.0
+        if use_vdw:
+            fa += surface_hamaker_force(dist - r, r, A, h0)
+        if use_coat:
+            fa += coating_force(dist, coat_fmax, coat_cut, coat_rate)
+        fx -= fa * nx
+        fy -= fa * ny
+        fz -= fa * nz
+        f[i, 0] += fx
+        f[i, 1] += fy
+        f[i, 2] += fz
+        # A moving body does work on the system at the rate (force on the primaries) . (body velocity).
+        work += fz * vfz * dt
+        tfx += fx
+        tfy += fy
+        tfz += fz
+        n_eval += 1
+    acc[A_DAMP] += damp
+    acc[A_FRIC] += fric
+    if is_tip:
+        acc[A_TIP_WORK] += work
+        acc[A_TIP_FX] += tfx
+        acc[A_TIP_FY] += tfy
+        acc[A_TIP_FZ] += tfz
+        cnt[p.C_TIP] += n_eval
+    else:
+        cnt[p.C_SUBSTRATE] += n_eval
+
+
+@njit(cache=True)
+def sphere_range(lo, hi, x, v, radius, cx, cy, cz, R, P, dt, f, acc, cnt):
+    """Drag of the shrinking coating sphere on the primaries at its surface (model.md §9.3)."""
+    u = P[p.SPHERE_U]
+    c = P[p.DRAG_C]
+    work = 0.0
+    n_eval = 0
+    for i in range(lo, hi):
+        dx = cx - x[i, 0]
+        dy = cy - x[i, 1]
+        dz = cz - x[i, 2]
+        dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if abs(dist - R) >= radius[i] or dist == 0.0:
+            continue
+        ux = dx / dist
+        uy = dy / dist
+        uz = dz / dist
+        vr = v[i, 0] * ux + v[i, 1] * uy + v[i, 2] * uz
+        fx = c * (u - vr) * ux
+        fy = c * (u - vr) * uy
+        fz = c * (u - vr) * uz
+        f[i, 0] += fx
+        f[i, 1] += fy
+        f[i, 2] += fz
+        work += (fx * v[i, 0] + fy * v[i, 1] + fz * v[i, 2]) * dt
+        n_eval += 1
+    acc[A_WORK] += work
+    cnt[p.C_SPHERE] += n_eval
+
+
+@njit(cache=True)
+def unary_range(lo, hi, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, body_touch, tip_state, sphere, P, IP,
+                dt, f, tq, acc, cnt):
+    flags = IP[p.FLAGS]
+    if (flags & p.EFF_SUBSTRATE) != 0:
+        body_range(lo, hi, x, v, w, vp, wp, radius, sub_tris, 0.0, 0.0, body_hist[0], body_touch[0], P, p.SUBSTRATE,
+                   P[p.SUB_A], P[p.SUB_H0], (flags & p.SUBSTRATE_VDW) != 0, P[p.SCOAT_FMAX], P[p.SCOAT_CUT],
+                   P[p.SCOAT_RATE], (flags & p.EFF_SURF_COAT) != 0, dt, f, tq, acc, cnt, False)
+        if (flags & p.EFF_SURF_COAT) != 0:
+            cnt[p.C_SURF_COAT] += hi - lo
+    if (flags & p.EFF_TIP) != 0:
+        body_range(lo, hi, x, v, w, vp, wp, radius, tip_tris, tip_state[p.TS_OFFSET], tip_state[p.TS_VZ],
+                   body_hist[1], body_touch[1], P, p.TIP, P[p.TIP_A], P[p.TIP_H0], (flags & p.TIP_VDW) != 0,
+                   0.0, 1.0, 1.0, False, dt, f, tq, acc, cnt, True)
+    if (flags & p.EFF_SPHERE) != 0:
+        sphere_range(lo, hi, x, vp, radius, sphere[0], sphere[1], sphere[2], sphere[3], P, dt, f, acc, cnt)
+
+
+@njit(cache=True)
+def applied_force(x, v, P, IP, dt, f, acc, cnt):
+    """Constant force pushing two chosen primaries apart along their line of centres (model.md §9.5)."""
+    i = IP[p.APPLIED_I]
+    j = IP[p.APPLIED_J]
+    dx = x[i, 0] - x[j, 0]
+    dy = x[i, 1] - x[j, 1]
+    dz = x[i, 2] - x[j, 2]
+    d = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if d == 0.0:
+        return
+    F = P[p.APPLIED_F] / d
+    f[i, 0] += F * dx
+    f[i, 1] += F * dy
+    f[i, 2] += F * dz
+    f[j, 0] -= F * dx
+    f[j, 1] -= F * dy
+    f[j, 2] -= F * dz
+    acc[A_WORK] += F * (dx * (v[i, 0] - v[j, 0]) + dy * (v[i, 1] - v[j, 1]) + dz * (v[i, 2] - v[j, 2])) * dt
+    cnt[p.C_APPLIED] += 1
+
+
+@njit(cache=True)
+def sphere_geometry(x, P, IP, t):
+    """Centre and radius of the shrinking coating sphere at time t (the centre follows the centre of mass)."""
+    n = x.shape[0]
+    out = np.zeros(4)
+    for i in range(n):
+        out[0] += x[i, 0]
+        out[1] += x[i, 1]
+        out[2] += x[i, 2]
+    out[0] /= n
+    out[1] /= n
+    out[2] /= n
+    if IP[p.HEMISPHERE]:
+        out[2] = 0.0
+    out[3] = max(P[p.SPHERE_R0] - P[p.SPHERE_U] * t, 0.0)
+    return out
+
+
+@njit(cache=True)
+def forces_serial(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive, sub_tris,
+                  tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, f, tq, fbuf, tqbuf, chunk_rows,
+                  neck_chunks, acc, cnt):
+    n = x.shape[0]
+    flags = IP[p.FLAGS]
+    f[:, :] = 0.0
+    tq[:, :] = 0.0
+    pair_rows(0, n, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt, f, tq, acc[0], cnt[0])
+    if (flags & p.EFF_NECK) != 0:
+        neck_range(0, neck_ij.shape[0], x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P, dt, f, tq, acc[0],
+                   cnt[0])
+    sphere = sphere_geometry(x, P, IP, t) if (flags & p.EFF_SPHERE) != 0 else np.zeros(4)
+    unary_range(0, n, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, body_touch, tip_state, sphere, P, IP, dt,
+                f, tq, acc[0], cnt[0])
+    if (flags & p.EFF_APPLIED) != 0:
+        applied_force(x, vp, P, IP, dt, f, acc[0], cnt[0])
+
+
+@njit(cache=True, parallel=True)
+def forces_parallel(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive, sub_tris,
+                    tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, f, tq, fbuf, tqbuf, chunk_rows,
+                    neck_chunks, acc, cnt):
+    n = x.shape[0]
+    flags = IP[p.FLAGS]
+    n_chunks = fbuf.shape[0]
+    use_necks = (flags & p.EFF_NECK) != 0
+    for c in prange(n_chunks):
+        fb = fbuf[c]
+        tb = tqbuf[c]
+        fb[:, :] = 0.0
+        tb[:, :] = 0.0
+        pair_rows(chunk_rows[c], chunk_rows[c + 1], x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt,
+                  fb, tb, acc[c], cnt[c])
+        if use_necks:
+            neck_range(neck_chunks[c], neck_chunks[c + 1], x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P,
+                       dt, fb, tb, acc[c], cnt[c])
+    for i in prange(n):
+        for d in range(3):
+            sf = 0.0
+            st = 0.0
+            for c in range(n_chunks):
+                sf += fbuf[c, i, d]
+                st += tqbuf[c, i, d]
+            f[i, d] = sf
+            tq[i, d] = st
+    sphere = sphere_geometry(x, P, IP, t) if (flags & p.EFF_SPHERE) != 0 else np.zeros(4)
+    if (flags & (p.EFF_SUBSTRATE | p.EFF_TIP | p.EFF_SPHERE)) != 0:
+        for c in prange(n_chunks):
+            lo = (n * c) // n_chunks
+            hi = (n * (c + 1)) // n_chunks
+            unary_range(lo, hi, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, body_touch, tip_state, sphere,
+                        P, IP, dt, f, tq, acc[c], cnt[c])
+    if (flags & p.EFF_APPLIED) != 0:
+        applied_force(x, vp, P, IP, dt, f, acc[0], cnt[0])

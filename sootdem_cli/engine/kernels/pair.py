@@ -1,0 +1,170 @@
+"""Pair interactions between primaries: frictional contact, sintered neck, van der Waals, capillary coating.
+
+All formulas are written for radii r_i, r_j; with equal radii they reduce to the reference equations of
+model.md §3, §5.1, §7.1 and §9.1. Conventions: n = (x_i - x_j)/d points from j to i, the overlap is
+delta = r_i + r_j - d, and every function returns the force on i (j receives the opposite force).
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from sootdem_cli.engine.kernels.shear import shear_mode
+from sootdem_cli.engine import params as p
+
+
+@njit(cache=True, inline="always")
+def hamaker_force(d, ri, rj, A, h0):
+    """Magnitude of the attractive sphere-sphere Hamaker force at centre distance d (model.md §7.1).
+
+    The exact result for spheres of radii ri, rj, F = (32 A / 3) d ri^3 rj^3 / ((d^2 - (ri+rj)^2)^2
+    (d^2 - (ri-rj)^2)^2), written without the cancelling terms of the reference's sum; the surface
+    gap is clamped at h0 (saturation), so overlapping pairs feel the force at h0.
+    """
+    d_min = ri + rj + h0
+    if d < d_min:
+        d = d_min
+    d2 = d * d
+    sp = ri + rj
+    sm = ri - rj
+    a = d2 - sp * sp
+    b = d2 - sm * sm
+    r3 = ri * rj
+    r3 = r3 * r3 * r3
+    return (32.0 / 3.0) * A * d * r3 / (a * a * b * b)
+
+
+@njit(cache=True, inline="always")
+def hamaker_energy_raw(d, ri, rj, A):
+    two_p = 2.0 * ri * rj
+    d2 = d * d
+    sp = ri + rj
+    sm = ri - rj
+    a = d2 - sp * sp
+    b = d2 - sm * sm
+    # ln(a/b) = log1p((a - b)/b) keeps precision at large distances, where a ~ b.
+    return -(A / 6.0) * (two_p / a + two_p / b + math.log1p(-2.0 * two_p / b))
+
+
+@njit(cache=True)
+def hamaker_energy(d, ri, rj, A, h0, rc):
+    """Hamaker potential shifted to zero at the cutoff rc and continued linearly below the saturation gap."""
+    d_min = ri + rj + h0
+    shift = hamaker_energy_raw(rc, ri, rj, A) if rc > d_min else 0.0
+    if d >= d_min:
+        return hamaker_energy_raw(d, ri, rj, A) - shift
+    return hamaker_energy_raw(d_min, ri, rj, A) - hamaker_force(d_min, ri, rj, A, h0) * (d_min - d) - shift
+
+
+@njit(cache=True, inline="always")
+def coating_force(d, fmax, dc, rate):
+    """Attractive capillary pair force of the coating: fmax (1 - tanh(rate (d - dc)))/2 (model.md §9.1)."""
+    return 0.5 * fmax * (1.0 - math.tanh(rate * (d - dc)))
+
+
+@njit(cache=True, inline="always")
+def _log_cosh(x):
+    ax = abs(x)
+    return ax + math.log1p(math.exp(-2.0 * ax)) - math.log(2.0)
+
+
+@njit(cache=True, inline="always")
+def _coating_antiderivative(u, fmax, dc, rate):
+    return 0.5 * fmax * (u - _log_cosh(rate * (u - dc)) / rate)
+
+
+@njit(cache=True)
+def coating_energy(d, fmax, dc, rate, rc):
+    """Potential of the coating force, zero at the cutoff rc: U(d) = -int_d^rc F."""
+    if d >= rc:
+        return 0.0
+    return -(_coating_antiderivative(rc, fmax, dc, rate) - _coating_antiderivative(d, fmax, dc, rate))
+
+
+@njit(cache=True, inline="always")
+def relative_velocities(i, j, nx, ny, nz, a_i, a_j, a_roll, r_eff, v, w):
+    """Approach speed and the sliding, rolling and torsional relative velocities of i with respect to j."""
+    dvx = v[i, 0] - v[j, 0]
+    dvy = v[i, 1] - v[j, 1]
+    dvz = v[i, 2] - v[j, 2]
+    v_app = -(dvx * nx + dvy * ny + dvz * nz)
+    wix = w[i, 0]
+    wiy = w[i, 1]
+    wiz = w[i, 2]
+    wjx = w[j, 0]
+    wjy = w[j, 1]
+    wjz = w[j, 2]
+    cix = ny * wiz - nz * wiy
+    ciy = nz * wix - nx * wiz
+    ciz = nx * wiy - ny * wix
+    cjx = ny * wjz - nz * wjy
+    cjy = nz * wjx - nx * wjz
+    cjz = nx * wjy - ny * wjx
+    vcx = dvx + a_i * cix + a_j * cjx
+    vcy = dvy + a_i * ciy + a_j * cjy
+    vcz = dvz + a_i * ciz + a_j * cjz
+    vcn = vcx * nx + vcy * ny + vcz * nz
+    wn = (wix - wjx) * nx + (wiy - wjy) * ny + (wiz - wjz) * nz
+    return (v_app, vcx - vcn * nx, vcy - vcn * ny, vcz - vcn * nz,
+            -a_roll * (cix - cjx), -a_roll * (ciy - cjy), -a_roll * (ciz - cjz),
+            r_eff * wn * nx, r_eff * wn * ny, r_eff * wn * nz)
+
+
+@njit(cache=True, inline="always")
+def spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, slot, P, base, bonded, dt, f_out, tq_out):
+    """Normal + tangential + rolling + torsional spring-dashpots between i and j, accumulated into the outputs.
+
+    ``v, w`` are the half-step velocities (they advance the springs), ``vp, wp`` the velocities predicted
+    at the end of the step (they drive the dashpots). ``base`` selects the parameter block (contact or
+    bond). A bonded pair has no Coulomb limit and acts in tension too; a frictional contact exists only
+    while delta > 0 (the caller checks). Returns (damping loss, friction loss) over this step.
+    """
+    ri = radius[i]
+    rj = radius[j]
+    a_i = ri - 0.5 * delta
+    a_j = rj - 0.5 * delta
+    r_eff = 2.0 * ri * rj / (ri + rj)
+    a_roll = r_eff - 0.5 * delta
+    (_, vtx, vty, vtz, vrx, vry, vrz, vox, voy, voz) = relative_velocities(
+        i, j, nx, ny, nz, a_i, a_j, a_roll, r_eff, v, w)
+    (u_app, utx, uty, utz, urx, ury, urz, uox, uoy, uoz) = relative_velocities(
+        i, j, nx, ny, nz, a_i, a_j, a_roll, r_eff, vp, wp)
+    f_n = P[base + p.K_N] * delta + P[base + p.G_N] * u_app
+    damping = P[base + p.G_N] * u_app * u_app * dt
+
+    limited = not bonded
+    ftx, fty, ftz, d_t, fr_t = shear_mode(hist, slot, 0, nx, ny, nz, vtx, vty, vtz, utx, uty, utz,
+                                          P[base + p.K_T], P[base + p.G_T], P[base + p.MU_T], P[base + p.PHI_T],
+                                          f_n, dt, False, limited)
+    frx, fry, frz, d_r, fr_r = shear_mode(hist, slot, 1, nx, ny, nz, vrx, vry, vrz, urx, ury, urz,
+                                          P[base + p.K_R], P[base + p.G_R], P[base + p.MU_R], P[base + p.PHI_R],
+                                          f_n, dt, False, limited)
+    fox, foy, foz, d_o, fr_o = shear_mode(hist, slot, 2, nx, ny, nz, vox, voy, voz, uox, uoy, uoz,
+                                          P[base + p.K_O], P[base + p.G_O], P[base + p.MU_O], P[base + p.PHI_O],
+                                          f_n, dt, True, limited)
+
+    fx = f_n * nx + ftx
+    fy = f_n * ny + fty
+    fz = f_n * nz + ftz
+    f_out[i, 0] += fx
+    f_out[i, 1] += fy
+    f_out[i, 2] += fz
+    f_out[j, 0] -= fx
+    f_out[j, 1] -= fy
+    f_out[j, 2] -= fz
+    # sliding torque -a n x f_t on both; rolling a_roll n x f_r and torsion r_eff f_o, opposite on j
+    sx = ny * ftz - nz * fty
+    sy = nz * ftx - nx * ftz
+    sz = nx * fty - ny * ftx
+    rx = ny * frz - nz * fry
+    ry = nz * frx - nx * frz
+    rz = nx * fry - ny * frx
+    tq_out[i, 0] += -a_i * sx + a_roll * rx + r_eff * fox
+    tq_out[i, 1] += -a_i * sy + a_roll * ry + r_eff * foy
+    tq_out[i, 2] += -a_i * sz + a_roll * rz + r_eff * foz
+    tq_out[j, 0] += -a_j * sx - a_roll * rx - r_eff * fox
+    tq_out[j, 1] += -a_j * sy - a_roll * ry - r_eff * foy
+    tq_out[j, 2] += -a_j * sz - a_roll * rz - r_eff * foz
+    return damping + d_t + d_r + d_o, fr_t + fr_r + fr_o

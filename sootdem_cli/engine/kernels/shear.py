@@ -1,0 +1,103 @@
+"""The spring-dashpot with history shared by every tangential, rolling and torsional mode (model.md §3.2 step 7).
+
+One routine serves frictional contacts (Coulomb-limited), necks (no limit) and facets. Deliberate
+differences from the reference (docs/differences.md):
+
+- the torsion spring is kept along the contact normal (the reference projects it onto the tangent plane,
+  quirk Q1), so torsion stays torsion;
+- the Coulomb limit uses the non-negative normal load max(f_n, 0) (quirk Q2);
+- the spring is advanced by v dt *before* the force is evaluated, so the spring and the normal overlap
+  describe the same configuration. The reference's lagged spring injects energy at O(dt) per period.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+
+@njit(cache=True, inline="always")
+def shear_mode(hist, slot, m, nx, ny, nz, vx, vy, vz, ux, uy, uz, k, g, mu, phi, f_load, dt, torsion, limited):
+    """Advance spring ``hist[slot, m]``; return (f, damping loss, friction loss) over this step.
+
+    The spring moves with the half-step relative velocity v (exactly the displacement of the last step);
+    the dashpot acts on u, the relative velocity predicted at the end of the step, which makes the
+    damping second-order accurate (a dashpot on the lagged half-step velocity is first-order: 2.8 % error
+    in the restitution coefficient at the reference's dt = 1e-13 s). ``f`` acts on particle i.
+    """
+    sx = hist[slot, m, 0]
+    sy = hist[slot, m, 1]
+    sz = hist[slot, m, 2]
+    length = math.sqrt(sx * sx + sy * sy + sz * sz)
+    if length > 0.0:
+        proj = sx * nx + sy * ny + sz * nz
+        if torsion:
+            # A torsion spring lives on the normal: follow the normal and keep its signed length.
+            signed = length if proj >= 0.0 else -length
+            sx = signed * nx
+            sy = signed * ny
+            sz = signed * nz
+        else:
+            # Rotate with the contact plane, keeping the stored length (rigid rotation of the spring).
+            px = sx - proj * nx
+            py = sy - proj * ny
+            pz = sz - proj * nz
+            plen = math.sqrt(px * px + py * py + pz * pz)
+            if plen > 0.0:
+                scale = length / plen
+                sx = px * scale
+                sy = py * scale
+                sz = pz * scale
+            else:
+                sx = 0.0
+                sy = 0.0
+                sz = 0.0
+    e_before = 0.5 * k * (sx * sx + sy * sy + sz * sz)
+    sx += vx * dt
+    sy += vy * dt
+    sz += vz * dt
+    fx = -k * sx - g * ux
+    fy = -k * sy - g * uy
+    fz = -k * sz - g * uz
+    damping = g * (ux * ux + uy * uy + uz * uz) * dt
+    friction = 0.0
+    if limited:
+        f_static = mu * (f_load if f_load > 0.0 else 0.0)
+        fmag = math.sqrt(fx * fx + fy * fy + fz * fz)
+        if fmag > f_static:
+            # Slip: the force drops to the dynamic limit and the spring is set to match it.
+            f_dyn = phi * f_static
+            if fmag > 0.0:
+                scale = f_dyn / fmag
+            else:
+                scale = 0.0
+            fx *= scale
+            fy *= scale
+            fz *= scale
+            if k > 0.0:
+                sx = -(fx + g * ux) / k
+                sy = -(fy + g * uy) / k
+                sz = -(fz + g * uz) / k
+            else:
+                sx = 0.0
+                sy = 0.0
+                sz = 0.0
+            e_after = 0.5 * k * (sx * sx + sy * sy + sz * sz)
+            # Energy taken from the relative motion that the spring does not keep is heat.
+            friction = -(fx * vx + fy * vy + fz * vz) * dt + e_before - e_after
+            damping = 0.0
+    hist[slot, m, 0] = sx
+    hist[slot, m, 1] = sy
+    hist[slot, m, 2] = sz
+    return fx, fy, fz, damping, friction
+
+
+@njit(cache=True, inline="always")
+def spring_energy(hist, slot, k_t, k_r, k_o):
+    """Elastic energy 1/2 k |xi|^2 summed over the three history springs of ``slot``."""
+    e = 0.0
+    for m in range(3):
+        kk = k_t if m == 0 else (k_r if m == 1 else k_o)
+        e += 0.5 * kk * (hist[slot, m, 0] ** 2 + hist[slot, m, 1] ** 2 + hist[slot, m, 2] ** 2)
+    return e

@@ -1,0 +1,239 @@
+"""The time loop, compiled: many steps between two outputs with no Python in between.
+
+Integration is velocity Verlet (kick-drift-kick). Its positions are exactly those of the reference's
+leapfrog (model.md §10); velocity-dependent forces see the half-step velocity, as in the reference, while the
+stored velocity is the full-step one, so kinetic energy is not lagged. Time is t = step * dt, advanced
+properly (the reference integrator never advances it, quirk 9), and each step evaluates the forces once.
+
+Step order (fixed): kick + drift -> tip moves to t + dt -> neighbour-list rebuild test -> forces ->
+kick -> walls -> non-finite check -> neck breaking -> tip force filter and record.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from sootdem_cli.engine import params as p
+from sootdem_cli.engine.forces import (A_DAMP, A_FRIC, A_TIP_FZ, A_TIP_WORK, A_WORK, forces_parallel,
+                                       forces_serial)
+from sootdem_cli.engine.neighbors import BONDED, TOUCHING, build, find_slot
+
+
+@njit(cache=True, inline="always")
+def _log_cosh(x):
+    ax = abs(x)
+    return ax + math.log1p(math.exp(-2.0 * ax)) - math.log(2.0)
+
+
+@njit(cache=True)
+def tip_offset(P, t):
+    """Apex displacement along z at time t for v_z = v_afm tanh(s (t - t_rev)), integrated exactly."""
+    v = P[p.V_AFM]
+    s = P[p.SHARPNESS]
+    tr = P[p.T_REV]
+    return (v / s) * (_log_cosh(s * (t - tr)) - _log_cosh(-s * tr))
+
+
+@njit(cache=True)
+def tip_velocity(P, t):
+    return P[p.V_AFM] * math.tanh(P[p.SHARPNESS] * (t - P[p.T_REV]))
+
+
+@njit(cache=True)
+def evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive,
+                    sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, f, tq, fbuf, tqbuf,
+                    chunk_rows, neck_chunks, acc, cnt, ledger, counters):
+    acc[:, :] = 0.0
+    cnt[:, :] = 0
+    if use_parallel:
+        forces_parallel(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive, sub_tris,
+                        tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, f, tq, fbuf, tqbuf, chunk_rows,
+                        neck_chunks, acc, cnt)
+    else:
+        forces_serial(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive, sub_tris,
+                      tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, f, tq, fbuf, tqbuf, chunk_rows,
+                      neck_chunks, acc, cnt)
+    tip_fz = 0.0
+    for c in range(acc.shape[0]):
+        ledger[p.L_DAMPING] += acc[c, A_DAMP]
+        ledger[p.L_FRICTION] += acc[c, A_FRIC]
+        ledger[p.L_WORK] += acc[c, A_WORK]
+        ledger[p.L_TIP_WORK] += acc[c, A_TIP_WORK]
+        tip_fz += acc[c, A_TIP_FZ]
+        for k in range(cnt.shape[1]):
+            counters[k] += cnt[c, k]
+    # The force the primaries exert on the tip: tension (adhesion pulling the tip down) is negative.
+    tip_state[p.TS_F_RAW] = -tip_fz
+
+
+@njit(cache=True)
+def neck_strain(i, j, k, x, radius, neck_hist, P, factor):
+    """Breaking measures of neck k: (normal tensile, tangential, rolling, torsional) = factor * k xi^2."""
+    dx = x[i, 0] - x[j, 0]
+    dy = x[i, 1] - x[j, 1]
+    dz = x[i, 2] - x[j, 2]
+    ext = math.sqrt(dx * dx + dy * dy + dz * dz) - radius[i] - radius[j]
+    e_n = factor * P[p.BOND + p.K_N] * ext * ext if ext > 0.0 else 0.0
+    e_t = factor * P[p.BOND + p.K_T] * (neck_hist[k, 0, 0] ** 2 + neck_hist[k, 0, 1] ** 2 + neck_hist[k, 0, 2] ** 2)
+    e_r = factor * P[p.BOND + p.K_R] * (neck_hist[k, 1, 0] ** 2 + neck_hist[k, 1, 1] ** 2 + neck_hist[k, 1, 2] ** 2)
+    e_o = factor * P[p.BOND + p.K_O] * (neck_hist[k, 2, 0] ** 2 + neck_hist[k, 2, 1] ** 2 + neck_hist[k, 2, 2] ** 2)
+    return e_n, e_t, e_r, e_o, ext
+
+
+@njit(cache=True)
+def break_necks(step, x, radius, neck_ij, neck_hist, neck_alive, neck_strength, neck_break_step, neck_break_mode,
+                row_start, nbr, pstate, hist, P, IP, ledger):
+    """Break the necks whose strain exceeds their threshold; the pair becomes an ordinary contact pair."""
+    flags = IP[p.FLAGS]
+    by_psi = (flags & p.BREAK_PSI) != 0
+    by_strength = (flags & p.BREAK_STRENGTH) != 0
+    factor = P[p.BREAK_ENERGY_FACTOR]
+    n_broken = 0
+    for k in range(neck_ij.shape[0]):
+        if not neck_alive[k]:
+            continue
+        i = neck_ij[k, 0]
+        j = neck_ij[k, 1]
+        e_n, e_t, e_r, e_o, ext = neck_strain(i, j, k, x, radius, neck_hist, P, factor)
+        mode = 0
+        if by_psi:
+            if e_n > P[p.PSI_N]:
+                mode = 1
+            elif e_t > P[p.PSI_T]:
+                mode = 2
+            elif e_r > P[p.PSI_R]:
+                mode = 3
+            elif e_o > P[p.PSI_O]:
+                mode = 4
+        if mode == 0 and by_strength and e_n + e_t + e_r + e_o >= neck_strength[k]:
+            mode = 5
+        if mode == 0:
+            continue
+        # The stored elastic energy of a broken neck is the fracture energy.
+        half = 0.5 / factor
+        ledger[p.L_FRACTURE] += half * (e_t + e_r + e_o) + 0.5 * P[p.BOND + p.K_N] * ext * ext
+        neck_alive[k] = 0
+        neck_break_step[k] = step
+        neck_break_mode[k] = mode
+        for m in range(3):
+            for c in range(3):
+                neck_hist[k, m, c] = 0.0
+        s = find_slot(row_start, nbr, i, j)
+        if s >= 0:
+            pstate[s] = pstate[s] & ~(BONDED | TOUCHING)
+            for m in range(3):
+                for c in range(3):
+                    hist[s, m, c] = 0.0
+        n_broken += 1
+    return n_broken
+
+
+@njit(cache=True)
+def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_mass, inv_inertia, fixed, x_ref,
+            row_start, nbr, hist, pstate, chunk_rows, neck_ij, neck_hist, neck_alive, neck_strength,
+            neck_break_step, neck_break_mode, neck_chunks, sub_tris, tip_tris, body_hist, body_touch, tip_state,
+            record, record_n, P, IP, ledger, counters, fbuf, tqbuf, acc, cnt, status):
+    """Run ``n_steps`` steps from step ``step0``. Returns the (possibly rebuilt) neighbour list.
+
+    ``status`` receives (code, steps done, particle, step) — code ST_OK, or ST_NONFINITE with the first
+    particle whose state is not finite, or ST_RECORD_FULL when the force-curve buffer is full.
+    """
+    n = x.shape[0]
+    dt = P[p.DT]
+    flags = IP[p.FLAGS]
+    period = IP[p.REBUILD_PERIOD]
+    half_skin2 = (0.5 * P[p.SKIN]) ** 2
+    use_tip = (flags & p.EFF_TIP) != 0
+    use_walls = (flags & p.EFF_WALLS) != 0
+    breaking = (flags & (p.BREAK_PSI | p.BREAK_STRENGTH)) != 0
+    record_period = IP[p.RECORD_PERIOD]
+    box = P[p.BOX_HALF]
+    n_chunks = fbuf.shape[0]
+    status[0] = p.ST_OK
+    status[1] = 0
+    status[2] = -1
+    status[3] = -1
+    for s in range(n_steps):
+        step = step0 + s
+        t_new = (step + 1) * dt
+        moved2 = 0.0
+        for i in range(n):
+            if not fixed[i]:
+                for d in range(3):
+                    v[i, d] += 0.5 * dt * f[i, d] * inv_mass[i]
+                    w[i, d] += 0.5 * dt * tq[i, d] * inv_inertia[i]
+            for d in range(3):
+                x[i, d] += v[i, d] * dt
+                # The dashpots act on the velocity predicted at the end of the step (second order).
+                vp[i, d] = v[i, d] + 0.5 * dt * f[i, d] * inv_mass[i]
+                wp[i, d] = w[i, d] + 0.5 * dt * tq[i, d] * inv_inertia[i]
+            ddx = x[i, 0] - x_ref[i, 0]
+            ddy = x[i, 1] - x_ref[i, 1]
+            ddz = x[i, 2] - x_ref[i, 2]
+            m2 = ddx * ddx + ddy * ddy + ddz * ddz
+            if m2 > moved2:
+                moved2 = m2
+        if use_tip:
+            tip_state[p.TS_OFFSET] = tip_offset(P, t_new)
+            # The dashpots see the half-step velocity of the primaries; the tip's matches it.
+            tip_state[p.TS_VZ] = tip_velocity(P, t_new - 0.5 * dt)
+        rebuild = (step + 1) % period == 0 if period > 0 else moved2 > half_skin2
+        if rebuild:
+            row_start, nbr, hist, pstate, chunk_rows = build(x, P[p.LIST_RADIUS], row_start, nbr, hist, pstate,
+                                                             neck_ij, neck_alive, n_chunks)
+            x_ref[:, :] = x
+            counters[p.C_REBUILDS] += 1
+        evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist,
+                        neck_alive, sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP, t_new, dt, f, tq,
+                        fbuf, tqbuf, chunk_rows, neck_chunks, acc, cnt, ledger, counters)
+        bad = -1
+        for i in range(n):
+            if not fixed[i]:
+                for d in range(3):
+                    v[i, d] += 0.5 * dt * f[i, d] * inv_mass[i]
+                    w[i, d] += 0.5 * dt * tq[i, d] * inv_inertia[i]
+            if use_walls:
+                for d in range(3):
+                    lim = box - radius[i]
+                    if (x[i, d] > lim and v[i, d] > 0.0) or (x[i, d] < -lim and v[i, d] < 0.0):
+                        v[i, d] = -v[i, d]
+                        counters[p.C_WALLS] += 1
+            total = (x[i, 0] + x[i, 1] + x[i, 2] + v[i, 0] + v[i, 1] + v[i, 2] + w[i, 0] + w[i, 1] + w[i, 2])
+            if bad < 0 and not math.isfinite(total):
+                bad = i
+        counters[p.C_STEPS] += 1
+        if bad >= 0:
+            status[0] = p.ST_NONFINITE
+            status[1] = s + 1
+            status[2] = bad
+            status[3] = step
+            return row_start, nbr, hist, pstate, chunk_rows
+        if breaking:
+            counters[p.C_BREAKS] += break_necks(step + 1, x, radius, neck_ij, neck_hist, neck_alive,
+                                                neck_strength, neck_break_step, neck_break_mode, row_start, nbr,
+                                                pstate, hist, P, IP, ledger)
+        if use_tip:
+            w_f = P[p.OMEGA_TRANS]
+            tip_state[p.TS_F_APP] += tip_state[p.TS_DF_APP] * dt
+            tip_state[p.TS_DF_APP] += w_f * w_f * (tip_state[p.TS_F_RAW] - tip_state[p.TS_F_APP]
+                                                   - (2.0 / w_f) * tip_state[p.TS_DF_APP]) * dt
+            if record_period > 0 and (step + 1) % record_period == 0:
+                k = record_n[0]
+                if k >= record.shape[0]:
+                    status[0] = p.ST_RECORD_FULL
+                    status[1] = s + 1
+                    return row_start, nbr, hist, pstate, chunk_rows
+                vz = tip_velocity(P, t_new)
+                tip_state[p.TS_CANTILEVER_WORK] += tip_state[p.TS_F_APP] * vz * record_period * dt
+                record[k, 0] = t_new
+                record[k, 1] = P[p.TIP_Z0] + tip_state[p.TS_OFFSET]
+                record[k, 2] = tip_state[p.TS_F_RAW]
+                record[k, 3] = tip_state[p.TS_F_APP]
+                record_n[0] = k + 1
+    status[1] = n_steps
+    return row_start, nbr, hist, pstate, chunk_rows
+
+

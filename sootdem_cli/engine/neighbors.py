@@ -1,0 +1,181 @@
+"""Cell-list neighbour search and the half neighbour list with per-pair contact history.
+
+The list holds each pair once (i < j) in compressed-row form, rows sorted by j, so a pair's slot is found
+by binary search. Memory is O(N): the cells are not a dense grid but the particles sorted by the linear
+key of their cell, so a sparse fractal aggregate costs no more than a dense one. History (tangential,
+rolling and torsional springs) and the pair state byte live in the pair's slot and are carried over to the
+new list at every rebuild; a pair that left the list had no contact, so nothing is lost.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+BONDED = np.uint8(1)
+TOUCHING = np.uint8(2)
+
+
+@njit(cache=True)
+def _cell_setup(x, cell):
+    n = x.shape[0]
+    lo0 = x[0, 0]
+    lo1 = x[0, 1]
+    lo2 = x[0, 2]
+    hi0 = lo0
+    hi1 = lo1
+    hi2 = lo2
+    for i in range(n):
+        lo0 = min(lo0, x[i, 0])
+        lo1 = min(lo1, x[i, 1])
+        lo2 = min(lo2, x[i, 2])
+        hi0 = max(hi0, x[i, 0])
+        hi1 = max(hi1, x[i, 1])
+        hi2 = max(hi2, x[i, 2])
+    nx = int((hi0 - lo0) / cell) + 1
+    ny = int((hi1 - lo1) / cell) + 1
+    nz = int((hi2 - lo2) / cell) + 1
+    return lo0, lo1, lo2, nx, ny, nz
+
+
+@njit(cache=True, inline="always")
+def _cell_of(x, i, lo0, lo1, lo2, cell):
+    return (int((x[i, 0] - lo0) / cell), int((x[i, 1] - lo1) / cell), int((x[i, 2] - lo2) / cell))
+
+
+@njit(cache=True, parallel=True)
+def _scan(x, radius_list, lo0, lo1, lo2, cell, nx, ny, nz, sorted_keys, order, row_start, nbr, fill):
+    """Count (fill=False) or store (fill=True) the neighbours j > i of every i; race-free per row."""
+    n = x.shape[0]
+    r2 = radius_list * radius_list
+    counts = np.zeros(n, np.int64)
+    for i in prange(n):
+        ci, cj, ck = _cell_of(x, i, lo0, lo1, lo2, cell)
+        c = 0
+        base = row_start[i] if fill else 0
+        for a in range(max(ci - 1, 0), min(ci + 2, nx)):
+            for b in range(max(cj - 1, 0), min(cj + 2, ny)):
+                for e in range(max(ck - 1, 0), min(ck + 2, nz)):
+                    key = (a * ny + b) * nz + e
+                    lo = np.searchsorted(sorted_keys, key, side="left")
+                    hi = np.searchsorted(sorted_keys, key, side="right")
+                    for q in range(lo, hi):
+                        j = order[q]
+                        if j <= i:
+                            continue
+                        dx = x[i, 0] - x[j, 0]
+                        dy = x[i, 1] - x[j, 1]
+                        dz = x[i, 2] - x[j, 2]
+                        if dx * dx + dy * dy + dz * dz < r2:
+                            if fill:
+                                nbr[base + c] = j
+                            c += 1
+        counts[i] = c
+        if fill:
+            # Insertion sort: rows are short, and sorted rows make slot lookups a binary search.
+            s0 = base
+            for u in range(s0 + 1, s0 + c):
+                val = nbr[u]
+                k = u - 1
+                while k >= s0 and nbr[k] > val:
+                    nbr[k + 1] = nbr[k]
+                    k -= 1
+                nbr[k + 1] = val
+    return counts
+
+
+@njit(cache=True, inline="always")
+def find_slot(row_start, nbr, i, j):
+    """Slot of pair (i, j), i < j, in the half list, or -1."""
+    lo = row_start[i]
+    hi = row_start[i + 1]
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if nbr[mid] < j:
+            lo = mid + 1
+        else:
+            hi = mid
+    if lo < row_start[i + 1] and nbr[lo] == j:
+        return lo
+    return -1
+
+
+@njit(cache=True, parallel=True)
+def _carry(row_start, nbr, old_start, old_nbr, old_hist, old_state, hist, state):
+    n = row_start.shape[0] - 1
+    for i in prange(n):
+        for s in range(row_start[i], row_start[i + 1]):
+            j = nbr[s]
+            o = find_slot(old_start, old_nbr, i, j)
+            if o >= 0:
+                state[s] = old_state[o] & TOUCHING
+                for m in range(3):
+                    for c in range(3):
+                        hist[s, m, c] = old_hist[o, m, c]
+
+
+@njit(cache=True)
+def _chunks(row_start, n_chunks):
+    """Row boundaries that give each chunk about the same number of pairs (the parallel kernels' work split)."""
+    n = row_start.shape[0] - 1
+    total = row_start[n]
+    bounds = np.empty(n_chunks + 1, np.int64)
+    bounds[0] = 0
+    for c in range(1, n_chunks):
+        target = (total * c) // n_chunks
+        bounds[c] = np.searchsorted(row_start, target, side="left")
+        if bounds[c] < bounds[c - 1]:
+            bounds[c] = bounds[c - 1]
+        if bounds[c] > n:
+            bounds[c] = n
+    bounds[n_chunks] = n
+    return bounds
+
+
+@njit(cache=True)
+def build(x, radius_list, old_start, old_nbr, old_hist, old_state, neck_ij, neck_alive, n_chunks):
+    """A new half list of every pair closer than ``radius_list`` (centre distance), history carried over.
+
+    Returns (row_start, nbr, hist, state, chunk_rows).
+    """
+    n = x.shape[0]
+    if n == 0:
+        return (np.zeros(1, np.int64), np.zeros(0, np.int64), np.zeros((0, 3, 3)), np.zeros(0, np.uint8),
+                np.zeros(n_chunks + 1, np.int64))
+    cell = radius_list
+    lo0, lo1, lo2, nx, ny, nz = _cell_setup(x, cell)
+    keys = np.empty(n, np.int64)
+    for i in range(n):
+        ci, cj, ck = _cell_of(x, i, lo0, lo1, lo2, cell)
+        keys[i] = (ci * ny + cj) * nz + ck
+    order = np.argsort(keys)
+    sorted_keys = keys[order]
+    row_start = np.zeros(n + 1, np.int64)
+    dummy = np.zeros(0, np.int64)
+    counts = _scan(x, radius_list, lo0, lo1, lo2, cell, nx, ny, nz, sorted_keys, order, row_start, dummy,
+                   False)
+    for i in range(n):
+        row_start[i + 1] = row_start[i] + counts[i]
+    nbr = np.empty(row_start[n], np.int64)
+    _scan(x, radius_list, lo0, lo1, lo2, cell, nx, ny, nz, sorted_keys, order, row_start, nbr, True)
+    hist = np.zeros((row_start[n], 3, 3))
+    state = np.zeros(row_start[n], np.uint8)
+    if old_start.shape[0] == n + 1:
+        _carry(row_start, nbr, old_start, old_nbr, old_hist, old_state, hist, state)
+    for k in range(neck_ij.shape[0]):
+        if neck_alive[k]:
+            s = find_slot(row_start, nbr, neck_ij[k, 0], neck_ij[k, 1])
+            if s >= 0:
+                state[s] |= BONDED
+    return row_start, nbr, hist, state, _chunks(row_start, n_chunks)
+
+
+def list_radius(pair_cutoff: float, max_radius: float, skin: float) -> float:
+    """Centre distance of the list: the largest interaction range plus the skin."""
+    return max(pair_cutoff, 2.0 * max_radius) + skin
+
+
+def empty_list(n: int, n_chunks: int):
+    return (np.zeros(n + 1, np.int64), np.zeros(0, np.int64), np.zeros((0, 3, 3)), np.zeros(0, np.uint8),
+            np.zeros(n_chunks + 1, np.int64))
+

@@ -1,0 +1,112 @@
+"""Named positions in the packed parameter vectors that the jitted engine reads.
+
+The engine's kernels take plain arrays, never objects: every physical constant of a scene lives in one
+float64 vector ``P`` and every integer setting in one int64 vector ``IP``, at the indices named here. The
+scene (``scene/build.py``) is the only writer of these vectors.
+"""
+
+from __future__ import annotations
+
+# A block of the 14 frictional spring-dashpot constants, in the order of the published decks.
+K_N, G_N, K_T, G_T, MU_T, PHI_T, K_R, G_R, MU_R, PHI_R, K_O, G_O, MU_O, PHI_O = range(14)
+FRICTION_KEYS = ("k_n", "gamma_n", "k_t", "gamma_t", "mu_t", "phi_t", "k_r", "gamma_r", "mu_r", "phi_r",
+                 "k_o", "gamma_o", "mu_o", "phi_o")
+BLOCK = 14
+
+# Offsets of the blocks: particle-particle contact, necks (mu/phi unused), substrate, tip.
+CONTACT = 0
+BOND = 14
+SUBSTRATE = 28
+TIP = 42
+
+# Scalars.
+VDW_A = 56
+VDW_H0 = 57
+VDW_RC = 58          # centre-distance cutoff of the pair van der Waals force
+COAT_FMAX = 59
+COAT_CUT = 60        # f_coat_cutoff: centre distance of the sigmoid's midpoint
+COAT_RATE = 61
+COAT_RC = 62         # centre-distance cutoff of the pair coating force
+SUB_A = 63
+SUB_H0 = 64
+TIP_A = 65
+TIP_H0 = 66
+SCOAT_FMAX = 67      # coating force towards a wetted substrate
+SCOAT_CUT = 68       # midpoint distance from the centre to the substrate (f_coat_cutoff - r_part)
+SCOAT_RATE = 69
+APPLIED_F = 70
+DRAG_C = 71
+SPHERE_U = 72        # shrink speed of the coating sphere
+SPHERE_R0 = 73
+V_AFM = 74
+T_REV = 75
+SHARPNESS = 76
+OMEGA_TRANS = 77
+BOX_HALF = 78
+DT = 79
+PSI_N = 80
+PSI_T = 81
+PSI_R = 82
+PSI_O = 83
+BREAK_ENERGY_FACTOR = 84   # 0.5: true elastic energy; 1.0: the reference's k*xi^2 measure
+SKIN = 85
+LIST_RADIUS = 86     # centre distance below which a pair enters the neighbour list (cutoff + skin)
+TIP_Z0 = 87          # initial apex height
+N_P = 96
+
+# Integer settings.
+FLAGS = 0
+APPLIED_I = 1
+APPLIED_J = 2
+REBUILD_PERIOD = 3   # > 0 forces a fixed neighbour-list rebuild period
+RECORD_PERIOD = 4    # steps between force-curve samples of the AFM tip
+HEMISPHERE = 5
+N_IP = 8
+
+# Effect bits of IP[FLAGS]: a scene switches on only the effects its deck names.
+EFF_CONTACT = 1 << 0
+EFF_NECK = 1 << 1
+EFF_VDW = 1 << 2
+EFF_COAT_PAIR = 1 << 3
+EFF_SUBSTRATE = 1 << 4
+EFF_TIP = 1 << 5
+EFF_SURF_COAT = 1 << 6
+EFF_SPHERE = 1 << 7
+EFF_APPLIED = 1 << 8
+EFF_WALLS = 1 << 9
+BREAK_PSI = 1 << 10
+BREAK_STRENGTH = 1 << 11
+SUBSTRATE_VDW = 1 << 12
+TIP_VDW = 1 << 13
+
+EFFECT_NAMES = {
+    EFF_CONTACT: "contact", EFF_NECK: "necks", EFF_VDW: "van der Waals", EFF_COAT_PAIR: "coating (pair)",
+    EFF_SUBSTRATE: "substrate", EFF_TIP: "AFM tip", EFF_SURF_COAT: "coating (substrate)",
+    EFF_SPHERE: "coating (shrinking sphere)", EFF_APPLIED: "applied force", EFF_WALLS: "box walls",
+    BREAK_PSI: "neck breaking (per-mode thresholds)", BREAK_STRENGTH: "neck breaking (per-neck strengths)",
+    SUBSTRATE_VDW: "substrate van der Waals", TIP_VDW: "tip van der Waals",
+}
+
+# Counters of kernel evaluations, one per effect, so a test can prove an absent effect never ran.
+C_CONTACT, C_NECK, C_VDW, C_COAT, C_SUBSTRATE, C_TIP, C_SURF_COAT, C_SPHERE, C_APPLIED, C_WALLS, \
+    C_REBUILDS, C_STEPS, C_BREAKS = range(13)
+N_COUNTERS = 16
+COUNTER_NAMES = ("contact", "necks", "vdw", "coating_pair", "substrate", "tip", "coating_substrate",
+                 "coating_sphere", "applied_force", "walls", "neighbor_rebuilds", "steps", "necks_broken")
+
+# Energy accumulated along the run (per thread, summed): dissipation and the work of external forces.
+L_DAMPING, L_FRICTION, L_FRACTURE, L_WORK, L_TIP_WORK = range(5)
+N_LEDGER = 8
+LEDGER_NAMES = ("dissipated_damping", "dissipated_friction", "dissipated_fracture", "work_external",
+                "work_tip")
+
+# Tip state vector.
+TS_OFFSET, TS_VZ, TS_F_RAW, TS_F_APP, TS_DF_APP, TS_CANTILEVER_WORK = range(6)
+N_TS = 8
+
+# Status word returned by a chunk.
+ST_OK = 0
+ST_NONFINITE = 1
+ST_STOP_REQUESTED = 2
+ST_RECORD_FULL = 3
+ST_BREAK_LOG_FULL = 4

@@ -1,0 +1,158 @@
+"""Simulation: owns an EngineState and advances it in compiled chunks between the outputs that are due."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numba
+import numpy as np
+
+from sootdem_cli.engine import neighbors
+from sootdem_cli.engine import params as p
+from sootdem_cli.engine.energy import STORED_NAMES, neck_energies, stored_energies
+from sootdem_cli.engine.loop import advance, evaluate_forces
+from sootdem_cli.engine.state import EngineState
+from sootdem_cli.errors import RunError
+
+# Below this many primaries one thread beats a parallel region per step (measured: benchmarks/engine.py).
+PARALLEL_MIN_PARTICLES = 4000
+
+
+def choose_threads(n: int, requested: int = 0) -> int:
+    available = numba.config.NUMBA_NUM_THREADS
+    if requested > 0:
+        return min(requested, available)
+    if n < PARALLEL_MIN_PARTICLES:
+        return 1
+    return available
+
+
+class Simulation:
+    """A scene being integrated. ``run(n)`` advances n steps; ``energies()`` gives the ledger."""
+
+    def __init__(self, scene, threads: int = 0):
+        self.scene = scene
+        self.threads = choose_threads(scene.n, threads)
+        self.use_parallel = self.threads > 1
+        numba.set_num_threads(self.threads)
+        self.state = EngineState.from_scene(scene, self.threads)
+        self.step = 0
+        self.wall_time = 0.0
+        self._rebuild()
+        # The first evaluation gives a_0 and must not advance any spring (it is not a step).
+        self._evaluate(0.0)
+
+    @property
+    def time(self) -> float:
+        return self.step * self.scene.dt
+
+    @property
+    def n(self) -> int:
+        return self.scene.n
+
+    def _rebuild(self):
+        s = self.state
+        (s.row_start, s.nbr, s.hist, s.pstate, s.chunk_rows) = neighbors.build(
+            s.x, s.P[p.LIST_RADIUS], s.row_start, s.nbr, s.hist, s.pstate, s.neck_ij, s.neck_alive,
+            self.threads)
+        s.x_ref[:] = s.x
+
+    def _evaluate(self, dt_springs: float):
+        s = self.state
+        evaluate_forces(self.use_parallel, s.x, s.v, s.w, s.v, s.w, s.radius, s.row_start, s.nbr, s.hist, s.pstate,
+                        s.neck_ij, s.neck_hist, s.neck_alive, s.sub_tris, s.tip_tris, s.body_hist, s.body_touch,
+                        s.tip_state, s.P, s.IP, self.time, dt_springs, s.f, s.tq, s.fbuf, s.tqbuf, s.chunk_rows,
+                        s.neck_chunks, s.acc, s.cnt, s.ledger, s.counters)
+
+    def run(self, n_steps: int) -> int:
+        """Advance ``n_steps`` steps (fewer if the AFM record is full). Raises RunError on a non-finite state."""
+        s = self.state
+        if n_steps <= 0:
+            return 0
+        t0 = time.perf_counter()
+        (s.row_start, s.nbr, s.hist, s.pstate, s.chunk_rows) = advance(
+            n_steps, self.step, self.use_parallel, s.x, s.v, s.w, s.vp, s.wp, s.f, s.tq, s.radius, s.inv_mass, s.inv_inertia,
+            s.fixed, s.x_ref, s.row_start, s.nbr, s.hist, s.pstate, s.chunk_rows, s.neck_ij, s.neck_hist,
+            s.neck_alive, s.neck_strength, s.neck_break_step, s.neck_break_mode, s.neck_chunks, s.sub_tris,
+            s.tip_tris, s.body_hist, s.body_touch, s.tip_state, s.record, s.record_n, s.P, s.IP, s.ledger,
+            s.counters, s.fbuf, s.tqbuf, s.acc, s.cnt, s.status)
+        self.wall_time += time.perf_counter() - t0
+        done = int(s.status[1])
+        self.step += done
+        if s.status[0] == p.ST_NONFINITE:
+            raise RunError(self.nonfinite_message(int(s.status[2]), int(s.status[3])))
+        return done
+
+    def nonfinite_message(self, i: int, step: int) -> str:
+        s = self.state
+        fmag = float(np.linalg.norm(s.f[i])) if np.all(np.isfinite(s.f[i])) else float("nan")
+        near = ""
+        if s.x.shape[0] > 1:
+            d = np.linalg.norm(np.where(np.isfinite(s.x), s.x, 0.0) - np.where(np.isfinite(s.x[i]), s.x[i], 0.0),
+                               axis=1)
+            d[i] = np.inf
+            j = int(np.argmin(d))
+            near = f"; its nearest primary is {j} at centre distance {d[j]:.3e} m"
+        return (f"the state of primary {i} became non-finite at step {step} (t = {step * self.scene.dt:.4e} s): "
+                f"force {fmag:.3e} N{near}. The time step is probably too large for the stiffest spring or the "
+                f"start overlaps too much: run `sootdem check` for the safe dt, or reduce run.dt")
+
+    # -- observables -----------------------------------------------------------------------------------
+    def energies(self) -> dict:
+        s = self.state
+        stored = stored_energies(s.x, s.v, s.w, s.radius, s.mass, s.inertia, s.row_start, s.nbr, s.hist,
+                                 s.pstate, s.neck_ij, s.neck_hist, s.neck_alive, s.sub_tris, s.tip_tris,
+                                 s.body_hist, s.tip_state, s.P, s.IP)
+        out = {name: float(val) for name, val in zip(STORED_NAMES, stored)}
+        for k, name in enumerate(p.LEDGER_NAMES):
+            out[name] = float(s.ledger[k])
+        kinetic = out["kinetic_translational"] + out["kinetic_rotational"]
+        potential = sum(out[k] for k in STORED_NAMES[2:])
+        dissipated = out["dissipated_damping"] + out["dissipated_friction"] + out["dissipated_fracture"]
+        work = out["work_external"] + out["work_tip"]
+        out["kinetic"] = kinetic
+        out["potential"] = potential
+        out["dissipated"] = dissipated
+        out["work"] = work
+        out["total"] = kinetic + potential + dissipated - work
+        return out
+
+    def neck_energies(self) -> np.ndarray:
+        s = self.state
+        return neck_energies(s.x, s.radius, s.neck_ij, s.neck_hist, s.neck_alive, s.P)
+
+    def counters(self) -> dict:
+        return {name: int(self.state.counters[k]) for k, name in enumerate(p.COUNTER_NAMES)}
+
+    def alive_necks(self) -> np.ndarray:
+        s = self.state
+        return s.neck_ij[s.neck_alive > 0]
+
+    def momentum(self) -> np.ndarray:
+        s = self.state
+        return (s.mass[:, None] * s.v).sum(axis=0)
+
+    def angular_momentum(self) -> np.ndarray:
+        s = self.state
+        return (s.inertia[:, None] * s.w + np.cross(s.x, s.mass[:, None] * s.v)).sum(axis=0)
+
+    def force_record(self) -> np.ndarray:
+        s = self.state
+        return s.record[: int(s.record_n[0])].copy()
+
+    # -- exact checkpoints -----------------------------------------------------------------------------
+    def checkpoint_arrays(self) -> dict:
+        arrays = {k: np.array(v, copy=True) for k, v in self.state.arrays().items()}
+        arrays["_step"] = np.array(self.step, np.int64)
+        return arrays
+
+    def restore(self, arrays: dict):
+        s = self.state
+        for name in s.arrays():
+            setattr(s, name, np.ascontiguousarray(arrays[name]))
+        self.step = int(arrays["_step"])
+
+
+def default_threads() -> int:
+    return int(os.environ.get("SOOTDEM_THREADS", "0"))

@@ -1,0 +1,130 @@
+"""Deck tables -> packed engine parameters and Scene: the only module that knows both the deck and the engine."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sootdem_cli.engine import params as p
+from sootdem_cli.engine.neighbors import list_radius
+from sootdem_cli.scene.scene import Scene, new_parameter_vectors
+
+CONTACT_DEFAULTS = {"k_n": 1e4, "gamma_n": 5e-9, "k_t": 1e4, "gamma_t": 1e-9, "mu_t": 1.0, "phi_t": 1.0,
+                    "k_r": 1e4, "gamma_r": 2.5e-10, "mu_r": 0.1, "phi_r": 1.0, "k_o": 1e4, "gamma_o": 2.5e-10,
+                    "mu_o": 0.1, "phi_o": 1.0}
+BOND_DEFAULTS = {"k_n_bond": 1e5, "gamma_n_bond": 1.25e-7, "k_t_bond": 1e5, "gamma_t_bond": 2.5e-8,
+                 "k_r_bond": 1e5, "gamma_r_bond": 6.25e-9, "k_o_bond": 1e5, "gamma_o_bond": 6.25e-9}
+
+
+def _fill_friction(P, base, table):
+    for k, key in enumerate(p.FRICTION_KEYS):
+        P[base + k] = float(table.get(key, CONTACT_DEFAULTS[key]))
+
+
+def pair_cutoff(tables: dict, r_part: float) -> float:
+    """Centre-distance cutoff of the soft pair forces: vdw.cutoff, else run.r_verlet (the reference), else 5 r."""
+    run = tables.get("run", {})
+    vdw = tables.get("vdw") or {}
+    if vdw.get("cutoff") is not None:
+        return float(vdw["cutoff"])
+    if run.get("r_verlet") is not None:
+        return float(run["r_verlet"])
+    return 5.0 * r_part
+
+
+def pack_parameters(tables: dict, r_part: float, max_radius: float | None = None):
+    """Pack the physical tables of a deck into the engine's (P, IP) vectors.
+
+    A table that is absent leaves its effect bit cleared: the engine never evaluates that effect.
+    """
+    P, IP = new_parameter_vectors()
+    run = tables.get("run", {})
+    flags = 0
+    P[p.DT] = float(run["dt"])
+    cutoff = pair_cutoff(tables, r_part)
+    if tables.get("contact") is not None:
+        _fill_friction(P, p.CONTACT, tables["contact"])
+        flags |= p.EFF_CONTACT
+    neck = tables.get("neck")
+    if neck is not None:
+        for k, key in enumerate(p.FRICTION_KEYS):
+            bond_key = key + "_bond"
+            P[p.BOND + k] = float(neck.get(bond_key, BOND_DEFAULTS.get(bond_key, 0.0)))
+        flags |= p.EFF_NECK
+        P[p.BREAK_ENERGY_FACTOR] = 1.0 if neck.get("energy_convention") == "reference" else 0.5
+        if any(neck.get(k) is not None for k in ("psi_n", "psi_t", "psi_r", "psi_o")):
+            flags |= p.BREAK_PSI
+            for idx, key in ((p.PSI_N, "psi_n"), (p.PSI_T, "psi_t"), (p.PSI_R, "psi_r"), (p.PSI_O, "psi_o")):
+                P[idx] = float(neck[key]) if neck.get(key) is not None else np.inf
+        if neck.get("strengths", "none") not in (None, "none"):
+            flags |= p.BREAK_STRENGTH
+    vdw = tables.get("vdw")
+    if vdw is not None:
+        P[p.VDW_A] = float(vdw.get("A", 1e-19))
+        P[p.VDW_H0] = float(vdw.get("h0", 1e-9))
+        P[p.VDW_RC] = cutoff
+        if P[p.VDW_A] > 0.0:
+            flags |= p.EFF_VDW
+    coating = tables.get("coating")
+    if coating is not None:
+        model = coating.get("model", "pair")
+        if model == "pair":
+            P[p.COAT_FMAX] = float(coating["f_coat_max"])
+            P[p.COAT_CUT] = float(coating["f_coat_cutoff"])
+            P[p.COAT_RATE] = float(coating["f_coat_drop_rate"])
+            P[p.COAT_RC] = cutoff
+            flags |= p.EFF_COAT_PAIR
+        else:
+            P[p.DRAG_C] = float(coating["drag_coefficient"])
+            flags |= p.EFF_SPHERE
+            IP[p.HEMISPHERE] = 1 if model == "hemisphere" else 0
+        if coating.get("wet_substrate") and tables.get("substrate") is not None:
+            P[p.SCOAT_FMAX] = float(coating["f_coat_max"])
+            P[p.SCOAT_CUT] = float(coating["f_coat_cutoff"]) - r_part
+            P[p.SCOAT_RATE] = float(coating["f_coat_drop_rate"])
+            flags |= p.EFF_SURF_COAT
+    sub = tables.get("substrate")
+    if sub is not None:
+        _fill_friction(P, p.SUBSTRATE, sub)
+        P[p.SUB_A] = float(sub.get("A", 1e-19))
+        P[p.SUB_H0] = float(sub.get("h0", 1e-9))
+        flags |= p.EFF_SUBSTRATE
+        if P[p.SUB_A] > 0.0:
+            flags |= p.SUBSTRATE_VDW
+    tip = tables.get("tip")
+    if tip is not None:
+        _fill_friction(P, p.TIP, tip)
+        P[p.TIP_A] = float(tip.get("A", 1e-18))
+        P[p.TIP_H0] = float(tip.get("h0", 1e-9))
+        P[p.V_AFM] = float(tip.get("v_afm", 1.5))
+        P[p.T_REV] = float(tip.get("t_reversal", 1.08e-8))
+        P[p.OMEGA_TRANS] = float(tip.get("omega_trans", 4.39822972e8))
+        P[p.SHARPNESS] = float(tip.get("reversal_sharpness", 1e8))
+        flags |= p.EFF_TIP
+        if P[p.TIP_A] > 0.0:
+            flags |= p.TIP_VDW
+    skin = run.get("skin")
+    P[p.SKIN] = float(skin) if skin is not None else 0.2 * r_part
+    P[p.LIST_RADIUS] = list_radius(cutoff if flags & (p.EFF_VDW | p.EFF_COAT_PAIR) else 0.0,
+                                   max_radius if max_radius is not None else r_part, P[p.SKIN])
+    period = run.get("neighbor_update_period")
+    IP[p.REBUILD_PERIOD] = int(period) if period else 0
+    IP[p.FLAGS] = flags
+    return P, IP
+
+
+def make_scene(tables: dict, x, radius=None, *, r_part: float = 14e-9, rho: float = 1700.0, v=None, w=None,
+               fixed=None, necks=None, neck_strength=None, substrate_tris=None, tip_tris=None,
+               record_capacity: int = 0, info=None) -> Scene:
+    """A Scene from deck-like tables and arrays (used by the modes, the tests and the benchmarks)."""
+    x = np.asarray(x, np.float64).reshape(-1, 3)
+    radius = np.full(len(x), r_part) if radius is None else np.asarray(radius, np.float64)
+    P, IP = pack_parameters(tables, r_part, float(radius.max()) if len(radius) else r_part)
+    kwargs = {}
+    if necks is not None:
+        kwargs["necks"] = necks
+    if substrate_tris is not None:
+        kwargs["substrate_tris"] = substrate_tris
+    if tip_tris is not None:
+        kwargs["tip_tris"] = tip_tris
+    return Scene(x=x, radius=radius, rho=rho, P=P, IP=IP, v=v, w=w, fixed=fixed, neck_strength=neck_strength,
+                 record_capacity=record_capacity, info=info or {}, **kwargs)
