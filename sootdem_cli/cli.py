@@ -144,6 +144,19 @@ def format_tables(deck) -> str:
     return "\n".join(lines)
 
 
+def format_effects(deck) -> list[str]:
+    """The physical effects of the deck: the effect tables present, and those of the mode left out."""
+    from sootdem_cli.deck.schema import EFFECT_TABLES, TABLES
+
+    on = deck.effects
+    off = [name for name in EFFECT_TABLES if name not in on and TABLES[name].used_in(deck.mode)]
+    lines = ["effects: " + (", ".join(on) if on else "none (the deck has no effect table)")]
+    if off:
+        lines.append("absent: " + ", ".join(off) + " (no such effect in the scene; add the table to switch "
+                     "it on)")
+    return lines
+
+
 # --- commands -------------------------------------------------------------------------------------------
 
 @main.command("run")
@@ -190,8 +203,10 @@ def run_cmd(deck_path: Path, outdir: Path | None, overrides: tuple[str, ...], qu
 def check_cmd(deck_path: Path, overrides: tuple[str, ...]) -> None:
     """Validate DECK and show its resolved parameters and derived numbers, without running.
 
-    Prints every value with its unit and the file that set it, the particle mass, step counts, spring
-    frequencies, critical time steps and damping numbers, then any time-step warnings.
+    Prints the physical effects switched on (the effect tables present: a table's presence switches its
+    effect on, its absence leaves it out), every value with its unit and the file that set it, the
+    particle mass, step counts, and the frequencies, critical time steps and damping numbers of the springs
+    present, then any time-step warnings.
 
     \b
     Example:
@@ -206,6 +221,8 @@ def check_cmd(deck_path: Path, overrides: tuple[str, ...]) -> None:
     click.echo(f"mode: {deck.mode}{variant}")
     if len(deck.files) > 1:
         click.echo("includes: " + ", ".join(deck.files[1:]))
+    for line in format_effects(deck):
+        click.echo(line)
     click.echo("")
     click.echo(format_tables(deck))
     click.echo("derived:")

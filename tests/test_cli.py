@@ -26,6 +26,11 @@ path = "agg.vtk"
 [coating]
 f_coat_max = 1e-11
 f_coat_cutoff = 5.6e-8
+
+# Effect tables are never implied: these two switch contact forces and necks on, with their defaults.
+[contact]
+
+[neck]
 """
 
 
@@ -72,6 +77,24 @@ def test_check_prints_tables_units_and_derived(runner, deck):
     assert "mode: restructure" in out and "[contact] (effect on)" in out
     assert "k_n" in out and "N/m" in out and "--set" in out
     assert "particle mass" in out and "dt_c=2/omega" in out and "ok: the deck is valid" in out
+    assert "effects: contact, neck, coating\n" in out
+    assert "absent: vdw, substrate (no such effect in the scene" in out
+    assert "[vdw]" not in out and "[neck] (effect on)" in out
+
+
+def test_check_lists_only_the_effect_tables_present(runner, deck):
+    bare = deck.parent / "bare.toml"
+    bare.write_text(DECK.split("[coating]")[0])
+    result = runner.invoke(main, ["check", str(bare)])
+    assert result.exit_code == 0, result.output
+    out = result.stdout
+    assert "effects: none (the deck has no effect table)" in out
+    assert "absent: contact, neck, vdw, coating, substrate (no such effect" in out   # [tip]: not afm
+    assert "(effect on)" not in out and "springs: none" in out and "ok: the deck is valid" in out
+    # --set on an absent effect table creates it, and so switches the effect on.
+    result = runner.invoke(main, ["check", str(bare), "--set", "vdw.A=2e-19"])
+    assert result.exit_code == 0, result.output
+    assert "effects: vdw\n" in result.stdout and "[vdw] (effect on)" in result.stdout
 
 
 def test_check_warns_about_dt_but_exits_zero(runner, deck):
@@ -133,6 +156,7 @@ def test_run_writes_resolved_deck_and_prints_summary(runner, deck, monkeypatch):
     assert seen["deck"].get("neck", "frac_necks") == 0.5
     resolved = tomllib.loads((outdir / "deck.toml").read_text())
     assert resolved["neck"]["frac_necks"] == 0.5 and resolved["contact"]["k_n"] == 1e4
+    assert resolved["neck"]["energy_convention"] == "true" and "vdw" not in resolved
     assert "rg_final: 1.5e-07" in result.stdout and "initial: 10" in result.stdout
 
     other = deck.parent / "elsewhere" / "run1"

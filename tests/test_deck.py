@@ -8,7 +8,8 @@ import tomllib
 import pytest
 
 from sootdem_cli.deck import schema
-from sootdem_cli.deck.derived import dt_warnings, enforce_dt_check, particle_mass, stability_report
+from sootdem_cli.deck.derived import (dt_warnings, enforce_dt_check, format_report, particle_mass,
+                                      stability_report)
 from sootdem_cli.deck.load import load_deck, parse_override
 from sootdem_cli.errors import DeckError
 
@@ -62,6 +63,8 @@ def test_every_default_satisfies_its_own_type_range_and_choices():
             assert p.range.contains(p.default), p.key
         if p.choices is not None:
             assert p.default in p.choices, p.key
+    assert schema.param("neck", "energy_convention").default == "true"
+    assert schema.param("neck", "energy_convention").choices == ("true", "reference")
 
 
 def test_tables_and_aliases_are_consistent():
@@ -69,6 +72,9 @@ def test_tables_and_aliases_are_consistent():
         assert all(m in schema.MODES for m in t.required_in), t.name
         assert all(p.table == t.name for p in t.params.values())
     assert set(schema.EFFECT_TABLES) == {"contact", "neck", "vdw", "coating", "substrate", "tip"}
+    # An effect table is never created for a mode: its absence means the effect is not in the scene.
+    for name in schema.EFFECT_TABLES:
+        assert schema.TABLES[name].required_in == (), name
     for name in ("deposition", "aggregation", "afm_necking_fraction", "afm_breaking_necks", "restructuring",
                  "restructuring_breaking_necks", "restructuring_breaking_necks_sphere_force",
                  "restructuring_breaking_necks_fa_force", "anchored_restructuring", "mechanics_testing",
@@ -109,6 +115,10 @@ def test_params_table_and_markdown():
     assert "| `k_n` | real | N/m |" in text
     assert "[tip]" not in text
     assert "[tip]" in schema.render_markdown()
+    header = next(line for line in text.splitlines() if line.startswith("## [contact]"))
+    assert header.endswith("(effect)") and "always present" not in header
+    assert "(always present)" in next(line for line in text.splitlines() if line.startswith("## [run]"))
+    assert "never created" in text and "set a stiffness or Hamaker constant to 0" not in text
     with pytest.raises(KeyError):
         schema.params_table("nonsense")
 
@@ -119,21 +129,45 @@ def test_minimal_deck_fills_defaults(deck_dir):
     deck = load_deck(write(deck_dir, "d.toml", BASE))
     assert deck.mode == "restructure" and deck.variant is None
     assert deck.path == deck_dir / "d.toml"
-    assert set(deck.tables) == {"run", "material", "aggregate", "contact", "neck", "vdw", "coating",
-                                "restructure", "output"}
+    # Settings tables are created; of the effect tables only the one the deck declares exists.
+    assert set(deck.tables) == {"run", "material", "aggregate", "coating", "restructure", "output"}
+    assert deck.effects == ["coating"]
     assert deck.has("coating") and not deck.has("substrate") and not deck.has("tip")
-    assert deck.get("contact", "k_n") == 1e4 and isinstance(deck.get("contact", "k_n"), float)
-    assert deck.source("contact", "k_n") == "default"
+    assert not deck.has("contact") and not deck.has("neck") and not deck.has("vdw")
+    assert deck.get("contact", "k_n") is None and deck.source("contact", "k_n") is None
     assert deck.source("run", "dt") == str(deck_dir / "d.toml")
     assert deck.get("aggregate", "path") == str(deck_dir / "agg.vtk")
     assert deck.get("aggregate", "type") == "vtk" and deck.get("aggregate", "units") == "r_part"
     assert deck.get("coating", "f_coat_drop_rate") == pytest.approx(10 / 5.6e-8)
     assert deck.get("run", "skin") == pytest.approx(0.2 * 14e-9)
     assert deck.get("restructure", "coordination_gap") == pytest.approx(1.4e-9)
-    assert deck.get("neck", "frac_necks") is None and "frac_necks" not in deck.tables["neck"]
-    assert deck.get("neck", "frac_necks", 1.0) == 1.0
     assert deck.n_steps == 10000
     assert deck.warnings == []
+
+
+def test_empty_effect_tables_switch_effects_on_with_defaults(deck_dir):
+    deck = load_deck(write(deck_dir, "d.toml", BASE + "[contact]\n[neck]\n[vdw]\n"))
+    assert deck.effects == ["contact", "neck", "vdw", "coating"]
+    assert deck.get("contact", "k_n") == 1e4 and isinstance(deck.get("contact", "k_n"), float)
+    assert deck.source("contact", "k_n") == "default"
+    assert deck.get("vdw", "A") == 1e-19 and deck.get("vdw", "h0") == 1e-9
+    assert deck.get("neck", "frac_necks") is None and "frac_necks" not in deck.tables["neck"]
+    assert deck.get("neck", "frac_necks", 1.0) == 1.0
+    assert deck.get("neck", "energy_convention") == "true"     # TOML decks: the true elastic energy
+    assert deck.warnings == []
+
+
+def test_absent_vdw_means_no_van_der_waals(deck_dir):
+    deck = load_deck(write(deck_dir, "d.toml", BASE + "[contact]\n[neck]\n"), ["run.r_verlet=7e-8"])
+    assert "vdw" not in deck.tables and not deck.has("vdw") and "vdw" not in deck.effects
+    assert deck.get("vdw", "A") is None and deck.get("vdw", "cutoff") is None   # no derived cutoff either
+    assert "vdw" not in deck.to_dict()
+    for mode in schema.MODES:   # in no mode is any effect table created
+        text = BASE.replace('"restructure"', f'"{mode}"').split("[coating]")[0]
+        if mode == "generate":
+            text = text.replace('[aggregate]\npath = "agg.vtk"\n', "") + "[generate]\nn_part = 5\nbox_size = 3e-7\n"
+        d = load_deck(write(deck_dir, f"{mode}.toml", text))
+        assert d.effects == [] and not any(d.has(t) for t in schema.EFFECT_TABLES), mode
 
 
 def test_toml_int_is_accepted_as_real_and_kept_as_float(deck_dir):
@@ -359,17 +393,19 @@ def test_other_relations(deck_dir):
     err = error_of(write(deck_dir, "g.toml", gen))
     assert err.key == "generate.box_size"
     deck = load_deck(write(deck_dir, "h.toml", gen + "box_size = 3e-7\n"))
-    assert not deck.has("aggregate") and not deck.has("neck") and deck.has("contact")
+    assert not deck.has("aggregate") and not deck.has("neck") and not deck.has("contact")
+    assert load_deck(write(deck_dir, "h2.toml", gen + "box_size = 3e-7\n[contact]\n")).has("contact")
     deck = load_deck(write(deck_dir, "i.toml", gen.replace("n_part = 50", 'n_part = 50\nmethod = "tunable"')))
     assert deck.get("generate", "df") == 1.78
 
 
 def test_to_toml_round_trip(deck_dir, tmp_path_factory):
-    deck = load_deck(write(deck_dir, "d.toml", BASE + "[substrate]\nsize = 9e-7\n"))
+    deck = load_deck(write(deck_dir, "d.toml", BASE + "[contact]\n[substrate]\nsize = 9e-7\n"))
     text = deck.to_toml()
     parsed = tomllib.loads(text)
     assert parsed["mode"] == "restructure" and "include" not in parsed
     assert parsed["contact"]["k_n"] == 1e4
+    assert "vdw" not in parsed and "neck" not in parsed     # absent effects stay absent when reloaded
     elsewhere = tmp_path_factory.mktemp("other")
     again = load_deck(write(elsewhere, "deck.toml", text))
     assert again.to_dict() == deck.to_dict()
@@ -378,13 +414,15 @@ def test_to_toml_round_trip(deck_dir, tmp_path_factory):
 # --- derived numbers ------------------------------------------------------------------------------------
 
 def test_stability_report_numbers(deck_dir):
-    deck = load_deck(write(deck_dir, "d.toml", BASE))
+    deck = load_deck(write(deck_dir, "d.toml", BASE + "[contact]\n[neck]\n"))
     rep = stability_report(deck)
     m = 4 / 3 * math.pi * (14e-9) ** 3 * 1700
     assert rep["mass"] == pytest.approx(m) == particle_mass(14e-9, 1700.0)
     assert rep["inertia"] == pytest.approx(0.4 * m * (14e-9) ** 2)
     assert rep["n_steps"] == 10000 and rep["dump_period"] == 1000
     springs = {s["key"]: s for s in rep["springs"]}
+    assert rep["spring_tables"] == ["contact", "neck"]
+    assert {s["key"].split(".")[0] for s in rep["springs"]} == {"contact", "neck"}
     assert springs["contact.k_n"]["omega"] == pytest.approx(math.sqrt(2e4 / m))
     assert springs["neck.k_t_bond"]["omega"] == pytest.approx(math.sqrt(7e5 / m))
     assert springs["neck.k_r_bond"]["omega"] == pytest.approx(math.sqrt(5e5 / m))
@@ -401,7 +439,7 @@ def test_stability_report_numbers(deck_dir):
 
 
 def test_wall_springs_and_dt_warnings(deck_dir):
-    deck = load_deck(write(deck_dir, "d.toml", BASE + "[substrate]\n"), ["run.dt=5e-13"])
+    deck = load_deck(write(deck_dir, "d.toml", BASE + "[contact]\n[neck]\n[substrate]\n"), ["run.dt=5e-13"])
     rep = stability_report(deck)
     springs = {s["key"]: s for s in rep["springs"]}
     assert springs["substrate.k_n"]["omega"] == pytest.approx(math.sqrt(1e4 / rep["mass"]))
@@ -417,3 +455,22 @@ def test_wall_springs_and_dt_warnings(deck_dir):
     with pytest.raises(DeckError) as info:
         enforce_dt_check(load_deck(deck.path, ["run.dt=5e-13", "run.dt_check=error"]))
     assert info.value.key == "run.dt"
+
+
+def test_report_has_only_the_springs_present(deck_dir):
+    # No spring table: no spring limit on dt, no warning even for a large step.
+    deck = load_deck(write(deck_dir, "d.toml", BASE), ["run.dt=5e-13"])
+    rep = stability_report(deck)
+    assert rep["springs"] == [] and rep["dampers"] == [] and rep["spring_tables"] == []
+    assert rep["stiffest"] is None and rep["safe_dt"] == math.inf and dt_warnings(deck) == []
+    assert "springs: none" in format_report(rep)
+    # Only [contact]: the neck springs that used to be implied are gone from the report and the warnings.
+    deck = load_deck(write(deck_dir, "e.toml", BASE + "[contact]\n"), ["run.dt=5e-13"])
+    rep = stability_report(deck)
+    assert {s["key"] for s in rep["springs"]} == {f"contact.k_{m}" for m in "ntro"}
+    assert rep["stiffest"] == "contact.k_t" and "springs: none" not in format_report(rep)
+    assert all("neck." not in w for w in dt_warnings(deck))
+    # Only [tip] (a wall) in an AFM deck.
+    text = BASE.replace('"restructure"', '"afm"').split("[coating]")[0] + "[tip]\n"
+    rep = stability_report(load_deck(write(deck_dir, "f.toml", text)))
+    assert rep["spring_tables"] == ["tip"] and rep["stiffest"] == "tip.k_t"

@@ -66,15 +66,21 @@ def test_nested_includes_map_ids_and_resolve_paths(tmp_path):
                           "neighbor_update_period": 20, "rng_seed": 3}
     assert raw["material"] == {"rho": 1700.0, "r_part": 14e-9}
     assert raw["contact"] == {"k_n": 20000.0}
-    assert raw["neck"] == {"k_n_bond": 1e5, "d_crit": 1e-9, "frac_necks": 0.8}
+    assert raw["neck"] == {"k_n_bond": 1e5, "d_crit": 1e-9, "frac_necks": 0.8, "energy_convention": "reference"}
     assert raw["vdw"] == {"A": 1e-19}
     assert raw["substrate"] == {"k_n": 1e4, "size": 9e-7, "A": 1e-19}
     assert raw["aggregate"]["path"] == str(tmp_path / "agg.vtk")
+    assert "tip" not in raw and "coating" not in raw
     assert deck.origins[("neck", "k_n_bond")] == (str(tmp_path / "params/deeper/bond.xml"), 2)
     assert len(deck.files) == 3
     loaded = load_deck(top)
-    assert loaded.mode == "afm" and loaded.has("tip") and loaded.get("tip", "A") == 1e-18
+    # Exactly the effect tables the XML deck has keys for: no tip key, so no tip in the scene.
+    assert loaded.mode == "afm" and loaded.effects == ["contact", "neck", "vdw", "substrate"]
+    assert not loaded.has("tip") and loaded.get("tip", "A") is None
+    assert loaded.get("contact", "k_t") == 1e4 and loaded.source("contact", "k_t") == "default"
     assert loaded.source("contact", "k_n") == str(tmp_path / "params/physics.xml")
+    assert loaded.get("neck", "energy_convention") == "reference"
+    assert loaded.get("run", "r_verlet") == 42e-9 and loaded.get("vdw", "cutoff") == 42e-9
 
 
 def test_duplicates_and_types(tmp_path):
@@ -155,6 +161,7 @@ def test_aggregation_maps_to_generate(tmp_path):
     assert "neck" not in deck.raw and any("k_n_bond" in n for n in deck.notes)
     loaded = load_deck(path)
     assert loaded.mode == "generate" and not loaded.has("neck") and not loaded.has("aggregate")
+    assert loaded.effects == []     # the deck sets no contact, vdw or neck key
 
 
 def test_strength_and_coating_models(tmp_path):
@@ -214,6 +221,7 @@ def test_convert_writes_relative_paths_and_validates(tmp_path):
     assert parsed["mode"] == "restructure" and parsed["variant"] == "restructuring"
     assert parsed["aggregate"]["path"] == "../data/agg.vtk"
     assert parsed["coating"]["model"] == "pair"
+    assert "neck" not in parsed and "contact" not in parsed and "vdw" not in parsed
     out.write_text(text)
     assert load_deck(out).to_dict() == load_deck(src).to_dict()
     beside = tomllib.loads(convert_xml(src))
@@ -246,10 +254,15 @@ def test_published_decks_convert_and_validate(tmp_path, name, mode, checks):
     for (table, key), value in checks.items():
         assert deck.get(table, key) == value, (table, key)
     assert deck.source("contact", "k_n") == str(tmp_path / "common_include.xml")
+    assert deck.get("neck", "energy_convention") == "reference"
+    assert deck.source("neck", "energy_convention") == str(tmp_path / name)   # set by the converter
     out = tmp_path / "converted.toml"
-    out.write_text(convert_xml(tmp_path / name, out))
+    text = convert_xml(tmp_path / name, out)
+    assert tomllib.loads(text)["neck"]["energy_convention"] == "reference"
+    out.write_text(text)
     converted = load_deck(out, check_files=False)
     assert converted.to_dict() == deck.to_dict()
+    assert converted.get("neck", "energy_convention") == "reference"
     # With a placeholder aggregate the file check passes too.
     agg = Path(deck.get("aggregate", "path"))
     agg.parent.mkdir(parents=True, exist_ok=True)

@@ -8,6 +8,9 @@ turn both (c = 2 m r^2 / I = 5). A wall (substrate, tip) is immovable, which hal
 (1, 3.5, 2.5). Then omega = sqrt(c k / m), the leapfrog is stable for omega dt < 2, nu = c gamma / m
 is the damping rate (nu dt < 2 for stability of the explicit dashpot, < 1 to keep it monotone) and
 zeta = gamma / (2 sqrt(k m_eff)).
+
+Only the springs of the tables the deck has are reported: a deck without [contact] has no contact springs,
+and a deck with none of [contact], [neck], [substrate] and [tip] has no spring limit on dt at all.
 """
 
 from __future__ import annotations
@@ -21,13 +24,13 @@ _PAIR = {"n": ("pair normal", 2.0), "t": ("pair sliding", 7.0), "r": ("pair roll
          "o": ("pair torsion", 5.0)}
 _WALL = {"n": ("wall normal", 1.0), "t": ("wall sliding", 3.5), "r": ("wall rolling", 2.5),
          "o": ("wall torsion", 2.5)}
+SPRING_TABLES = ("contact", "neck", "substrate", "tip")
 
 
 def _springs(deck) -> list[tuple[str, str, str, str, float]]:
-    """(table, spring key, damper key, kind, c) of every spring the deck switches on."""
+    """(table, spring key, damper key, kind, c) of every spring the deck switches on (absent tables: none)."""
     out = []
-    for table, suffix, factors in (("contact", "", _PAIR), ("neck", "_bond", _PAIR),
-                                   ("substrate", "", _WALL), ("tip", "", _WALL)):
+    for table, suffix, factors in zip(SPRING_TABLES, ("", "_bond", "", ""), (_PAIR, _PAIR, _WALL, _WALL)):
         if not deck.has(table):
             continue
         for motion, (kind, c) in factors.items():
@@ -86,6 +89,7 @@ def stability_report(deck, max_fraction: float = 0.3) -> dict[str, Any]:
         limits.append(1.0 / strongest["nu"])
     dump_period = steps // deck.get("run", "n_dumps") if deck.get("run", "n_dumps") else None
     return {
+        "spring_tables": [t for t in SPRING_TABLES if deck.has(t)],
         "mass": m, "inertia": particle_inertia(r, rho), "r_part": r, "rho": rho, "dt": dt,
         "t_tot": deck.get("run", "t_tot"), "n_steps": steps, "dump_period": dump_period,
         "springs": springs, "dampers": dampers,
@@ -147,6 +151,9 @@ def format_report(rep: dict[str, Any]) -> str:
         f"  steps n = floor(t_tot/dt)          {rep['n_steps']}",
         f"  steps between dumps                {rep['dump_period']}",
     ]
+    if not rep["springs"]:
+        lines.append("")
+        lines.append("  springs: none (the deck has no " + ", ".join(f"[{t}]" for t in SPRING_TABLES) + ")")
     if rep["springs"]:
         lines.append("")
         lines.append(f"  {'spring':<22} {'kind':<14} {'omega [rad/s]':>13} {'dt_c=2/omega [s]':>17} "

@@ -34,7 +34,11 @@ _UNIT_OF_TYPE = {"vtk": "r_part", "mackowski": "r_part", "flage": "r_part", "tab
 
 
 class Deck:
-    """A validated deck: the mode, its tables with every default filled in, and where each value came from."""
+    """A validated deck: the mode, its tables with every default filled in, and where each value came from.
+
+    ``tables`` holds exactly the effect tables the deck declares ([contact], [neck], [vdw], [coating],
+    [substrate], [tip]); an absent one is not created, and its effect does not exist in the scene.
+    """
 
     def __init__(self, path: Path, mode: str, variant: str | None, tables: dict[str, dict[str, Any]],
                  origins: Origins, files: list[str], warnings: list[str]):
@@ -48,6 +52,11 @@ class Deck:
 
     def has(self, table: str) -> bool:
         return table in self.tables
+
+    @property
+    def effects(self) -> list[str]:
+        """The effect tables present, i.e. the physical effects switched on, in schema order."""
+        return [name for name in schema.EFFECT_TABLES if name in self.tables]
 
     def get(self, table: str, key: str, default: Any = None) -> Any:
         return self.tables.get(table, {}).get(key, default)
@@ -411,8 +420,9 @@ class _Validator:
 
     # defaults
     def fill(self, mode: str, variant: str | None, tables: dict[str, dict[str, Any]]) -> None:
+        # Only settings tables are created when absent; an effect table exists only if the deck has it.
         for tname, table in TABLES.items():
-            if tname not in tables and mode in table.required_in:
+            if tname not in tables and mode in table.required_in and not table.effect:
                 tables[tname] = {}
         for tname, values in tables.items():
             for p in TABLES[tname].params.values():

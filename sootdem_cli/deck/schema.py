@@ -138,8 +138,9 @@ class Table:
     name: str
     doc: str
     params: dict[str, Param]
-    effect: bool = False            # presence switches a physical effect on
-    required_in: tuple[str, ...] = ()   # modes that create it (with its defaults) when absent
+    effect: bool = False            # presence switches a physical effect on; absence means no such effect
+    required_in: tuple[str, ...] = ()   # modes that create it (with its defaults) when absent; never an
+                                        # effect table, whose absence must keep its effect out of the scene
     modes: tuple[str, ...] = ("*",)     # modes that use it; elsewhere it only draws a warning
     mode_table: bool = False        # the settings table of one mode
 
@@ -250,7 +251,7 @@ _AGGREGATE = _table("aggregate", "the aggregate file to load", [
 
 _CONTACT = _table("contact", "particle-particle frictional contact (unbonded pairs)",
                   _contact_params("contact", "particle-particle"),
-                  effect=True, required_in=MODES)
+                  effect=True)
 
 _NECK = _table("neck", "necks (solid bonds) between primaries: springs, placement, removal, breaking", [
     *[_real("neck", n, "N/m" if n.startswith("k_") else "kg/s", _BOND_DEFAULTS[n],
@@ -273,15 +274,18 @@ _NECK = _table("neck", "necks (solid bonds) between primaries: springs, placemen
           GE0),
     _real("neck", "e_mean", "J", None, "mean neck strength (strengths = energy)"),
     _real("neck", "e_stdev", "J", None, "standard deviation of the neck strength (strengths = energy)", GE0),
-    *[_real("neck", f"psi_{m}", "J", None, f"break a neck when k*xi^2 of its {_MOTION[m]} spring exceeds this",
+    *[_real("neck", f"psi_{m}", "J", None,
+            f"break a neck when the energy of its {_MOTION[m]} spring (see energy_convention) exceeds this",
             GE0) for m in "ntro"],
-], effect=True, required_in=_ALL_BUT_GENERATE, modes=_ALL_BUT_GENERATE)
+    _str("neck", "energy_convention", "true", "energy compared with psi_* and strengths: the true elastic "
+         "energy k xi^2 / 2, or the reference's k xi^2 (converted XML decks)", ("true", "reference")),
+], effect=True, modes=_ALL_BUT_GENERATE)
 
 _VDW = _table("vdw", "Hamaker sphere-sphere van der Waals attraction", [
     _real("vdw", "A", "J", 1e-19, "Hamaker constant", GE0),
     _real("vdw", "h0", "m", 1e-9, "saturation distance (the surface gap is clamped at h0)", GT0),
     _real("vdw", "cutoff", "m", None, "centre-distance cutoff (default run.r_verlet)", GT0),
-], effect=True, required_in=MODES)
+], effect=True)
 
 _COATING = _table("coating", "capillary forces of a liquid coating", [
     _real("coating", "f_coat_max", "N", None, "largest capillary force (pair model and wet substrate)", GE0),
@@ -299,7 +303,7 @@ _SUBSTRATE = _table("substrate", "square substrate in the plane z = 0, centred a
     *_contact_params("substrate", "particle-substrate"),
     _real("substrate", "A", "J", 1e-19, "particle-substrate Hamaker constant", GE0),
     _real("substrate", "h0", "m", 1e-9, "particle-substrate saturation distance", GT0),
-], effect=True, required_in=("deposit", "afm"), modes=("deposit", "afm", "restructure"))
+], effect=True, modes=("deposit", "afm", "restructure"))
 
 _TIP = _table("tip", "three-facet pyramidal AFM tip and its motion", [
     *_contact_params("tip", "particle-tip"),
@@ -311,7 +315,7 @@ _TIP = _table("tip", "three-facet pyramidal AFM tip and its motion", [
     _int("tip", "n_force_pts", 10000, "number of force-displacement samples", Range(1)),
     _real("tip", "reversal_sharpness", "1/s", 1e8, "rate of the tanh velocity reversal (hard-coded upstream)",
           GT0),
-], effect=True, required_in=("afm",), modes=("afm",))
+], effect=True, modes=("afm",))
 
 _GENERATE = _table("generate", "make an aggregate", [
     _str("generate", "method", "dem", "ballistic coagulation in a box (dem) or tunable Df/k0 growth",
@@ -414,8 +418,11 @@ def render_markdown(mode: str | None = None) -> str:
     lines = [head, "Top-level keys: `mode = \"...\"` (one of " + ", ".join(MODES) + ", or a reference type "
              "name such as `afm_breaking_necks`), optional `variant` (a reference type name of that mode) and "
              "`include = [\"common.toml\"]`. A table marked *effect* switches its physics on by being "
-             "present; an *always present* table is created with its defaults when the deck omits it (set a "
-             "stiffness or Hamaker constant to 0 to switch that part off). SI units throughout.\n"]
+             "present, and its absence means the scene has no such effect (no [vdw]: no van der Waals, no "
+             "[contact]: no contact forces); write the bare header, e.g. `[vdw]`, to switch it on with its "
+             "defaults. Effect tables are never created for you. An *always present* table (run, material, "
+             "aggregate, output, the mode's own table) holds settings, not physics, and is created with its "
+             "defaults when the deck omits it. SI units throughout.\n"]
     for t in tables:
         notes = []
         if t.effect:

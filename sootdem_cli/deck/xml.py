@@ -338,6 +338,9 @@ def _infer_models(raw: dict, variant: str | None, notes: list[str], put, path: P
         put("neck", "strengths", "energy", None)
     elif "necks_path" in neck and variant in _BREAKING_VARIANTS:
         put("neck", "strengths", "file", None)
+    if "neck" in raw:
+        # The reference compares k xi^2 (no 1/2) with its thresholds; keep its calibration.
+        put("neck", "energy_convention", "reference", None)
 
 
 def _relative_paths(raw: dict, base: Path) -> dict:
