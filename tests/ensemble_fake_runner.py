@@ -1,0 +1,54 @@
+"""A stand-in for sootdem_cli.modes.run_deck in the sweep tests: fast, picklable, deterministic.
+
+Its summary numbers are a function of the deck's values and seed only, so two executors given the same
+runs must produce identical summary.json files. A deck with contact.mu_t == 0.5 fails on purpose; the
+environment variable FAKE_RUNNER_SLEEP (seconds) slows every run down, so that a sweep can be killed
+part way through. Every call appends a line to OUTDIR/calls.txt, so tests can count executions.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def run(deck, outdir, quiet=False, argv=None):
+    outdir = Path(outdir)
+    with open(outdir / "calls.txt", "a", encoding="utf-8") as fh:
+        fh.write(f"{os.getpid()}\n")
+    delay = float(os.environ.get("FAKE_RUNNER_SLEEP", "0") or 0)
+    if delay:
+        time.sleep(delay)
+    if deck.get("contact", "mu_t") == 0.5:
+        raise RuntimeError("synthetic failure for mu_t = 0.5")
+    seed = int(deck.get("run", "rng_seed"))
+    k_n = float(deck.get("contact", "k_n"))
+    f_coat = float(deck.get("coating", "f_coat_max", 0.0))
+    agg = Path(deck.get("aggregate", "path")).name
+    rng = np.random.default_rng([seed, int(k_n), int(f_coat * 1e15), sum(agg.encode())])
+    summary = {
+        "mode": deck.mode,
+        "variant": deck.variant,
+        "status": "completed",
+        "n_particles": 10 + seed,
+        "rng_seed": seed,
+        "wall_time_s": 0.0,
+        "energies": {"kinetic": float(rng.random() * 1e-18)},
+        "results": {
+            "morphology_final": {
+                "coordination_number": 2.0 + k_n * 1e-4 + 0.1 * float(rng.standard_normal()),
+                "convexity_3d": float(rng.random()),
+                "convexity_2d_mean": float(rng.random()),
+                "radius_of_gyration": 5e-8 * (1 + float(rng.random())),
+            },
+            "aggregate": agg,
+        },
+        "active_effects": ["contact", "coating"],
+    }
+    with open(outdir / "summary.json", "w", encoding="utf-8") as fh:
+        json.dump(summary, fh, indent=1)
+    return summary
