@@ -233,6 +233,9 @@ _RUN = _table("run", "time integration, dumps, neighbour lists", [
     _int("run", "threads", 0, "worker threads (0 = automatic)", GE0),
     _str("run", "dt_check", "warn", "what to do when dt is too large for the stiffest spring",
          ("warn", "error", "off")),
+    _str("run", "dashpot", "lagged", "velocity the dashpots act on: the half-step one (the reference's "
+         "leapfrog, first order, stable for nu dt < 2) or the one predicted at the end of the step "
+         "(second order, stable for nu dt < 1)", ("lagged", "predicted")),
 ], required_in=MODES)
 
 _MATERIAL = _table("material", "primary particles", [

@@ -151,6 +151,9 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
     breaking = (flags & (p.BREAK_PSI | p.BREAK_STRENGTH)) != 0
     record_period = IP[p.RECORD_PERIOD]
     box = P[p.BOX_HALF]
+    # Dashpots on the half-step velocity (the reference's leapfrog: first order, stable for nu dt < 2), or
+    # on the velocity predicted at the end of the step (second order, stable for nu dt < 1).
+    predict = 0.5 * dt if IP[p.DASHPOT_PREDICTED] else 0.0
     n_chunks = fbuf.shape[0]
     status[0] = p.ST_OK
     status[1] = 0
@@ -167,9 +170,8 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
                     w[i, d] += 0.5 * dt * tq[i, d] * inv_inertia[i]
             for d in range(3):
                 x[i, d] += v[i, d] * dt
-                # The dashpots act on the velocity predicted at the end of the step (second order).
-                vp[i, d] = v[i, d] + 0.5 * dt * f[i, d] * inv_mass[i]
-                wp[i, d] = w[i, d] + 0.5 * dt * tq[i, d] * inv_inertia[i]
+                vp[i, d] = v[i, d] + predict * f[i, d] * inv_mass[i]
+                wp[i, d] = w[i, d] + predict * tq[i, d] * inv_inertia[i]
             ddx = x[i, 0] - x_ref[i, 0]
             ddy = x[i, 1] - x_ref[i, 1]
             ddz = x[i, 2] - x_ref[i, 2]

@@ -61,6 +61,7 @@ APPLIED_J = 2
 REBUILD_PERIOD = 3   # > 0 forces a fixed neighbour-list rebuild period
 RECORD_PERIOD = 4    # steps between force-curve samples of the AFM tip
 HEMISPHERE = 5
+DASHPOT_PREDICTED = 6  # 1: dashpots act on the predicted end-of-step velocity (2nd order, stable for nu dt < 1)
 N_IP = 8
 
 # Effect bits of IP[FLAGS]: a scene switches on only the effects its deck names.

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from sootdem_cli.ensemble.executors import read_summary, summary_finished
 from sootdem_cli.ensemble.sweep import AGGREGATE_KEY, SEED_KEY, read_manifest, run_dir, short_value
 
 __all__ = ["collect", "Collection", "lognormal_fit", "AFM_FEATURES", "AFM_TABLES", "feature_unit"]
@@ -110,14 +111,6 @@ class Collection:
 
 # --- reading the runs -----------------------------------------------------------------------------------
 
-def _read_json(path: Path) -> dict | None:
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        return None
-    return data if isinstance(data, dict) else None
-
-
 def _first_line(path: Path) -> str | None:
     try:
         text = path.read_text(encoding="utf-8", errors="replace")
@@ -169,14 +162,16 @@ def _read_runs(folder: Path, manifest: dict) -> list[_RunData]:
     runs = []
     for entry in manifest["runs"]:
         outdir = run_dir(folder, entry["id"])
-        summary = _read_json(outdir / "summary.json")
+        summary = read_summary(outdir)
         error = None
-        if summary is not None:
+        if summary_finished(summary):
             status = "ok"
         elif (outdir / "error.txt").exists():
             status, error = "failed", _first_line(outdir / "error.txt")
+        elif summary is not None and summary.get("status") == "failed":
+            status, error = "failed", summary.get("message") or "failed"
         else:
-            status = "pending"
+            status = "pending"  # never started, still running, or interrupted (a rerun finishes it)
         runs.append(_RunData(entry["id"], dict(entry["values"]), status, summary, error, outdir))
     return runs
 

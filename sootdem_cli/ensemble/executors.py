@@ -47,13 +47,29 @@ def default_jobs() -> int:
     return max(1, n or 1)
 
 
-def finished(outdir: str | os.PathLike) -> bool:
-    """A run is finished when its summary.json is complete JSON (a killed write must not count)."""
-    path = Path(outdir) / SUMMARY
+def read_summary(outdir: str | os.PathLike) -> dict | None:
     try:
-        return isinstance(json.loads(path.read_text(encoding="utf-8")), dict)
+        data = json.loads((Path(outdir) / SUMMARY).read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None  # absent, or half written by a killed process
+    return data if isinstance(data, dict) else None
+
+
+def summary_finished(summary: dict | None) -> bool:
+    """Whether a summary is a run's last word.
+
+    The modes rewrite summary.json while they run ("running") and when they fail or are interrupted
+    ("failed", "interrupted"), so its mere presence does not mean the run is done: only "completed",
+    "stopped: <reason>", or a summary without a status (a runner that writes it once, at the end).
+    """
+    if summary is None:
         return False
+    status = summary.get("status")
+    return status is None or status == "completed" or (isinstance(status, str) and status.startswith("stopped"))
+
+
+def finished(outdir: str | os.PathLike) -> bool:
+    return summary_finished(read_summary(outdir))
 
 
 _RUNNERS: dict[str, Callable] = {}
@@ -122,15 +138,18 @@ def execute_run(deck_path: str | os.PathLike, outdir: str | os.PathLike,
 
         fn = resolve_runner(runner)
         deck = load_deck(deck_path)
-        summary = fn(deck, outdir, quiet=True)
-        if not finished(outdir):
+        returned = fn(deck, outdir, quiet=True)
+        written = read_summary(outdir)
+        if written is None:
             # The summary is the mark of a finished run; a runner that only returns it still gets one.
-            if not isinstance(summary, dict):
+            if not isinstance(returned, dict):
                 raise RuntimeError("the run returned no summary and wrote no summary.json")
-            _write_text(outdir / SUMMARY, json.dumps(summary, indent=1, default=str) + "\n")
-            result["run_status"] = summary.get("status")
-        else:
-            result["run_status"] = json.loads((outdir / SUMMARY).read_text(encoding="utf-8")).get("status")
+            _write_text(outdir / SUMMARY, json.dumps(returned, indent=1, default=str) + "\n")
+            written = returned
+        result["run_status"] = written.get("status")
+        if not summary_finished(written):
+            raise RuntimeError(f"the run ended with status {written.get('status')!r}: "
+                               f"{written.get('message') or 'no message'}")
     except (Exception, SystemExit) as exc:
         message = " ".join(f"{type(exc).__name__}: {exc}".split())
         result.update(status="failed", error=message)

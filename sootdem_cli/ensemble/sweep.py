@@ -502,6 +502,7 @@ def prepare(spec: SweepSpec, sweepdir: str | os.PathLike) -> Sweep:
     from sootdem_cli import __version__
     from sootdem_cli.deck.derived import enforce_dt_check
     from sootdem_cli.deck.load import load_deck
+    from sootdem_cli.ensemble.executors import finished
 
     folder = Path(os.path.abspath(sweepdir))
     runs = expand(spec)
@@ -540,7 +541,7 @@ def prepare(spec: SweepSpec, sweepdir: str | os.PathLike) -> Sweep:
     for run, text in zip(runs, texts):
         run.outdir = run_dir(folder, run.id)
         run.deck = run.outdir / "deck.toml"
-        if (run.outdir / "summary.json").exists() and run.deck.exists():
+        if finished(run.outdir) and run.deck.exists():
             if not _same_deck(run.deck.read_text(encoding="utf-8"), text):
                 raise DeckError(f"{run.id} ({run.label()}) finished with a different deck than the sweep now "
                                 "gives (was the base deck edited?)", file=folder,

@@ -273,7 +273,7 @@ def remove_gaps(x, r, d_crit, n_iter: int = 10000, tol: float = 1e-15) -> tuple[
     x, r = _as_xr(x, r)
     d_crit = _check_d_crit(d_crit)
     if int(n_iter) != n_iter or n_iter < 0:
-        raise DeckError(f"n_overlap_iter must be an integer >= 0, got {n_iter!r}", key="neck.n_overlap_iter")
+        raise ValueError(f"n_iter must be an integer >= 0, got {n_iter!r}")
     tol = float(tol)
     if not (tol >= 0.0):
         raise ValueError("tol must be >= 0")

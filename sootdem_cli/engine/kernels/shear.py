@@ -22,9 +22,10 @@ def shear_mode(hist, slot, m, nx, ny, nz, vx, vy, vz, ux, uy, uz, k, g, mu, phi,
     """Advance spring ``hist[slot, m]``; return (f, damping loss, friction loss) over this step.
 
     The spring moves with the half-step relative velocity v (exactly the displacement of the last step);
-    the dashpot acts on u, the relative velocity predicted at the end of the step, which makes the
-    damping second-order accurate (a dashpot on the lagged half-step velocity is first-order: 2.8 % error
-    in the restitution coefficient at the reference's dt = 1e-13 s). ``f`` acts on particle i.
+    the dashpot acts on u: the same half-step velocity (the reference's scheme, first order: 2.8 % error in
+    the restitution coefficient at dt = 1e-13 s), or the velocity predicted at the end of the step
+    (run.dashpot = "predicted": second order, 0.05 % there, but stable only for a summed damping rate
+    nu dt < 1 instead of 2). ``f`` acts on particle i.
     """
     sx = hist[slot, m, 0]
     sy = hist[slot, m, 1]

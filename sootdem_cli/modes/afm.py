@@ -1,0 +1,105 @@
+"""afm: tip indentation and retraction over a deposited aggregate (reference afm_necking_fraction /
+afm_breaking_necks, reference_io §3.2-3.3, model.md §8.3)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sootdem_cli.analysis.afm_features import extract_features
+from sootdem_cli.engine import params as p
+from sootdem_cli.errors import DeckError
+from sootdem_cli.io.atomic import atomic_write_text
+from sootdem_cli.modes.common import deck_tables, load_aggregate, setup_necks
+from sootdem_cli.modes.deposit import require_substrate
+from sootdem_cli.modes.driver import ModeRun
+from sootdem_cli.scene.build import make_scene
+from sootdem_cli.scene.geometry import mesh_of, substrate_triangles, tip_triangles, unhindered
+
+BREAK_MODES = {1: "normal", 2: "tangential", 3: "rolling", 4: "torsional", 5: "strength"}
+
+
+class AfmRun(ModeRun):
+    mode = "afm"
+
+    def build_scene(self):
+        deck = self.deck
+        require_substrate(deck, "afm")
+        if not deck.has("tip"):
+            raise DeckError("mode afm needs a tip", file=deck.path, key="tip",
+                            fix="add a [tip] table (contact and Hamaker constants, v_afm, t_reversal, ...)")
+        agg = load_aggregate(deck)
+        setup = setup_necks(deck, agg, self.rng)
+        self.neck_report = setup.report
+        x = setup.x
+        target = deck.get("afm", "target")
+        if target is None:
+            free = np.nonzero(unhindered(x, agg.radii))[0]
+            # The reference draws indices until one is unhindered: a uniform choice among the unhindered.
+            target = int(self.rng.choice(free))
+        elif not 0 <= int(target) < len(x):
+            raise DeckError(f"afm.target = {target} is not a primary index (0..{len(x) - 1})", file=deck.path,
+                            key="afm.target")
+        self.target = int(target)
+        apex = x[self.target] + np.array([0.0, 0.0, agg.radii[self.target] + 0.5 * self.r_part])
+        n_pts = int(deck.get("tip", "n_force_pts", 10000))
+        self.record_period = max(self.n_steps // n_pts, 1)
+        scene = make_scene(deck_tables(deck), x, agg.radii, r_part=self.r_part, rho=self.rho, necks=setup.necks,
+                           neck_strength=setup.strengths,
+                           substrate_tris=substrate_triangles(float(deck.get("substrate", "size"))),
+                           tip_tris=tip_triangles(apex, self.r_part),
+                           record_capacity=self.n_steps // self.record_period + 2)
+        scene.P[p.TIP_Z0] = apex[2]
+        scene.IP[p.RECORD_PERIOD] = self.record_period
+        return scene
+
+    def meshes(self, sim):
+        s = sim.state
+        return {"substrate": mesh_of(s.sub_tris), "tip": mesh_of(s.tip_tris, (0.0, 0.0, s.tip_state[p.TS_OFFSET]))}
+
+    def observables(self, sim):
+        s = sim.state
+        return {"tip_z": float(s.P[p.TIP_Z0] + s.tip_state[p.TS_OFFSET]), "tip_force": float(s.tip_state[p.TS_F_APP]),
+                "tip_force_raw": float(s.tip_state[p.TS_F_RAW])}
+
+    def finish(self, sim):
+        s = sim.state
+        rec = sim.force_record()
+        t, z, f_raw, f = rec[:, 0], rec[:, 1], rec[:, 2], rec[:, 3]
+        features = extract_features(z, f) if len(z) > 3 else {"n_peaks": 0}
+        zero_z = features.get("zero_z")
+        disp = z - (zero_z if zero_z is not None else z.min() if len(z) else 0.0)
+        lines = ["displacement_m,force_N,tip_z_m,time_s,force_raw_N"]
+        lines += [f"{a:.9e},{b:.9e},{c:.9e},{d:.9e},{e:.9e}" for a, b, c, d, e in zip(disp, f, z, t, f_raw)]
+        atomic_write_text(self.outdir / "force_displacement.csv", "\n".join(lines) + "\n")
+        broken = np.nonzero(s.neck_break_step >= 0)[0]
+        events = [{"neck": [int(s.neck_ij[k, 0]), int(s.neck_ij[k, 1])], "time_s": float(s.neck_break_step[k] * self.dt),
+                   "mode": BREAK_MODES.get(int(s.neck_break_mode[k]), "?")} for k in broken]
+        events.sort(key=lambda e: e["time_s"])
+        summary_features = {k: v for k, v in features.items() if k not in ("peaks",)}
+        self.results = {"afm": summary_features, "peaks": features.get("peaks", []), "target_primary": self.target,
+                        "cantilever_work_J": float(s.tip_state[p.TS_CANTILEVER_WORK]),
+                        "n_force_samples": int(len(z)), "necks_broken": events,
+                        "necks": {**self.neck_report, "final": int(len(sim.alive_necks()))}}
+
+    def _dump(self, sim):
+        super()._dump(sim)
+        # The force curve is sampled more often than frames: its new samples join the trajectory at each dump.
+        rec = sim.force_record()
+        new = rec[self.curve_n:]
+        if self.traj is not None and len(new):
+            steps = np.round(new[:, 0] / self.dt).astype(np.int64)
+            self.traj.append_observables(steps, new[:, 0], {"tip_z_curve": new[:, 1], "tip_force_curve": new[:, 3],
+                                                            "tip_force_raw_curve": new[:, 2]})
+        self.curve_n = len(rec)
+
+    curve_n = 0
+
+    def extra_state(self):
+        return {"curve_n": self.curve_n}
+
+    def restore_extra_state(self, state):
+        self.curve_n = int(state["curve_n"])
+
+
+def run(deck, outdir, quiet=False, argv=None, resume=False):
+    return AfmRun(deck, outdir, quiet, argv).run(resume=resume)

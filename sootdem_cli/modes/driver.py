@@ -1,0 +1,394 @@
+"""The run driver every dynamic mode shares: dumps, observables, progress, checkpoints, summary.
+
+A mode subclasses ``ModeRun`` and provides the scene and its own observables, stop rule and results;
+the driver owns the order of things (HOOMD-style: the engine advances exactly to the next output that is
+due, then writers run):
+
+    build scene -> frame 0 -> [advance to next dump / check / checkpoint -> write] ... -> final files
+
+Interrupted runs (Ctrl-C, SIGTERM) write an exact checkpoint before they stop; ``sootdem resume OUTDIR``
+continues from it and produces the trajectory an uninterrupted run would have written.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from sootdem_cli import __version__
+from sootdem_cli.analysis.morphology import coordination_number, radius_of_gyration
+from sootdem_cli.engine.simulation import Simulation
+from sootdem_cli.errors import DeckError, RunError
+from sootdem_cli.io.aggregates import Aggregate, write_aggregate, write_neck_vtk
+from sootdem_cli.io.atomic import atomic_path, atomic_write_text
+from sootdem_cli.io.h5md import TrajectoryWriter
+from sootdem_cli.io.vtu import FrameSeries
+
+CHECKPOINT = "checkpoint.h5"
+# Longest stretch of compiled stepping between two looks at Ctrl-C and the progress bar.
+CHUNK_WALL_SECONDS = 0.5
+
+
+class Progress:
+    """One status line on stderr: simulated time, steps per second, time left."""
+
+    def __init__(self, quiet: bool, total_steps: int, dt: float):
+        self.quiet = quiet or not sys.stderr.isatty() and not _force_progress()
+        self.total = total_steps
+        self.dt = dt
+        self.t0 = time.perf_counter()
+        self.step0 = None
+        self.last = 0.0
+
+    def update(self, step: int, force: bool = False):
+        if self.quiet:
+            return
+        now = time.perf_counter()
+        if self.step0 is None:
+            self.step0 = step
+        if not force and now - self.last < 0.5:
+            return
+        self.last = now
+        rate = (step - self.step0) / max(now - self.t0, 1e-9)
+        left = (self.total - step) / rate if rate > 0 else float("inf")
+        frac = step / max(self.total, 1)
+        bar = "#" * int(30 * frac)
+        eta = f"{left:6.0f} s left" if math.isfinite(left) else "  ... s left"
+        sys.stderr.write(f"\r[{bar:<30}] t = {step * self.dt:.3e} s  {rate:9.0f} steps/s  {eta}")
+        sys.stderr.flush()
+
+    def close(self):
+        if not self.quiet:
+            sys.stderr.write("\n")
+
+
+def _force_progress() -> bool:
+    import os
+    return os.environ.get("SOOTDEM_PROGRESS") == "1"
+
+
+class _StopSignal:
+    """Turns SIGINT / SIGTERM into a flag the driver checks between compiled chunks."""
+
+    def __init__(self):
+        self.caught = None
+        self._old = {}
+
+    def __enter__(self):
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._old[sig] = signal.signal(sig, self._handle)
+            except ValueError:  # not the main thread (e.g. a worker of a sweep)
+                pass
+        return self
+
+    def _handle(self, signum, frame):
+        self.caught = signal.Signals(signum).name
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
+class ModeRun:
+    """Base of the dynamic modes. Subclasses implement ``build_scene`` and may override the hooks."""
+
+    mode = "?"
+
+    def __init__(self, deck, outdir: Path, quiet: bool = False, argv=None):
+        self.deck = deck
+        self.outdir = Path(outdir)
+        self.quiet = quiet
+        self.argv = list(argv or [])
+        self.r_part = float(deck.get("material", "r_part"))
+        self.rho = float(deck.get("material", "rho"))
+        self.seed = int(deck.get("run", "rng_seed", 0) or 0)
+        self.rng = np.random.default_rng(self.seed)
+        self.dt = float(deck.get("run", "dt"))
+        self.n_steps = int(math.floor(float(deck.get("run", "t_tot")) / self.dt + 1e-9))
+        n_dumps = int(deck.get("run", "n_dumps", 100) or 100)
+        self.dump_period = max(self.n_steps // max(n_dumps, 1), 1)
+        self.vtu_every = int(deck.get("output", "frames", 1) or 1)
+        every = deck.get("output", "checkpoint_every")
+        self.checkpoint_period = max(int(round(float(every) / self.dt)), 1) if every else 0
+        self.messages: list[str] = []
+        self.status = "completed"
+        self.stop_reason = None
+        self.results: dict = {}
+        self.n_frames = 0
+        self.energy0 = None
+        self.energy_scale = 0.0
+
+    # -- hooks ---------------------------------------------------------------------------------------
+    def build_scene(self):
+        raise NotImplementedError
+
+    def prepare(self, sim: Simulation):
+        """Called once, after the simulation exists and before frame 0 (not on resume)."""
+
+    def observables(self, sim: Simulation) -> dict:
+        return {}
+
+    def neck_data(self, sim: Simulation) -> dict:
+        return {}
+
+    def meshes(self, sim: Simulation) -> dict:
+        return {}
+
+    def check_every(self) -> int:
+        """Steps between stop-rule checks (0: only at dumps)."""
+        return 0
+
+    def should_stop(self, sim: Simulation) -> str | None:
+        return None
+
+    def finish(self, sim: Simulation):
+        """Mode results and files once the run has ended; fills self.results."""
+
+    def extra_state(self) -> dict:
+        """Python-side state the mode needs to resume exactly (JSON-serialisable)."""
+        return {}
+
+    def restore_extra_state(self, state: dict):
+        pass
+
+    # -- the run -------------------------------------------------------------------------------------
+    def run(self, resume: bool = False) -> dict:
+        self.outdir.mkdir(parents=True, exist_ok=True)
+        scene = self.build_scene()
+        threads = int(self.deck.get("run", "threads", 0) or 0)
+        self.sim = sim = Simulation(scene, threads=threads)
+        self.scene = scene
+        if resume:
+            self._load_checkpoint(sim)
+        else:
+            self.prepare(sim)
+        command = " ".join(self.argv) if self.argv else "sootdem"
+        h5_on = bool(self.deck.get("output", "h5", True))
+        vtu_on = bool(self.deck.get("output", "vtu", True))
+        self.traj = (TrajectoryWriter(self.outdir / "trajectory.h5", scene.n, parameters_toml=self.deck.to_toml(),
+                                      version=__version__, seed=self.seed, command_line=command,
+                                      neck_capacity=max(len(scene.necks), 1), append=resume)
+                     if h5_on else None)
+        self.frames = FrameSeries(self.outdir, append=resume) if vtu_on else None
+        if resume:
+            if self.traj is not None:
+                self.traj.truncate_after(sim.step)
+            if self.frames is not None:
+                self.frames.truncate_after(sim.step)
+        progress = Progress(self.quiet, self.n_steps, self.dt)
+        try:
+            with _StopSignal() as stop_signal:
+                if not resume:
+                    self._dump(sim)
+                self._loop(sim, progress, stop_signal)
+        except RunError as err:
+            self.status = "failed"
+            self.messages.append(str(err))
+            self._close_writers()
+            self._write_summary(sim, final=True)
+            progress.close()
+            raise
+        progress.close()
+        self._close_writers()
+        if self.status == "interrupted":
+            self._write_summary(sim, final=False)
+            raise RunError(f"run interrupted by {self.stop_reason} at step {sim.step}; everything up to it is "
+                           f"saved: continue with `sootdem resume {self.outdir}`")
+        self.finish(sim)
+        self._write_final_state(sim)
+        summary = self._write_summary(sim, final=True)
+        ckpt = self.outdir / CHECKPOINT
+        if ckpt.exists():
+            ckpt.unlink()
+        return summary
+
+    def _loop(self, sim: Simulation, progress: Progress, stop_signal: _StopSignal):
+        check = self.check_every()
+        chunk = 200
+        while sim.step < self.n_steps:
+            next_dump = (sim.step // self.dump_period + 1) * self.dump_period
+            target = min(next_dump, self.n_steps)
+            if check > 0:
+                target = min(target, (sim.step // check + 1) * check)
+            if self.checkpoint_period:
+                target = min(target, (sim.step // self.checkpoint_period + 1) * self.checkpoint_period)
+            while sim.step < target:
+                n = min(chunk, target - sim.step)
+                t0 = time.perf_counter()
+                done = sim.run(n)
+                elapsed = time.perf_counter() - t0
+                # Aim each compiled chunk at a fixed wall time so Ctrl-C and the progress bar stay responsive.
+                if elapsed > 0:
+                    chunk = int(min(max(chunk * CHUNK_WALL_SECONDS / elapsed, 10), 10_000_000))
+                progress.update(sim.step)
+                if done < n:  # the force record is full: nothing more can be recorded
+                    self.status = "completed"
+                    self.stop_reason = "force record full"
+                    break
+                if stop_signal.caught:
+                    break
+            if stop_signal.caught:
+                self.stop_reason = stop_signal.caught
+                self.status = "interrupted"
+                self._save_checkpoint(sim)
+                return
+            if self.stop_reason == "force record full":
+                break
+            reason = None
+            if check > 0 and sim.step % check == 0 or sim.step % self.dump_period == 0:
+                reason = self.should_stop(sim)
+            if sim.step % self.dump_period == 0 or reason or sim.step >= self.n_steps:
+                self._dump(sim)
+            if self.checkpoint_period and sim.step % self.checkpoint_period == 0 and not reason:
+                self._save_checkpoint(sim)
+            if reason:
+                self.stop_reason = reason
+                self.messages.append(f"stopped at t = {sim.time:.4e} s: {reason}")
+                break
+        progress.update(sim.step, force=True)
+
+    # -- output --------------------------------------------------------------------------------------
+    def _ledger(self, sim: Simulation) -> dict:
+        e = sim.energies()
+        if self.energy0 is None:
+            self.energy0 = e["total"]
+        scale = e["kinetic"] + sum(abs(e[k]) for k in ("contact_elastic", "neck_elastic", "vdw_potential",
+                                                         "coating_potential", "substrate_elastic",
+                                                         "substrate_vdw_potential", "tip_elastic",
+                                                         "tip_vdw_potential", "substrate_coating_potential"))
+        scale += e["dissipated"] + abs(e["work"])
+        self.energy_scale = max(self.energy_scale, scale, abs(self.energy0))
+        e["energy_total"] = e.pop("total")
+        e["energy_balance_error"] = ((e["energy_total"] - self.energy0) / self.energy_scale
+                                     if self.energy_scale > 0 else 0.0)
+        return e
+
+    def _dump(self, sim: Simulation):
+        s = sim.state
+        obs = self._ledger(sim)
+        necks = sim.alive_necks()
+        obs["radius_of_gyration"] = float(radius_of_gyration(s.x)) if sim.n > 0 else 0.0
+        obs["coordination_number"] = float(coordination_number(s.x, s.radius, 0.1 * self.r_part))
+        obs["neck_count"] = float(len(necks))
+        obs.update(self.observables(sim))
+        self.last_observables = obs
+        neck_data = self.neck_data(sim)
+        ids = np.arange(sim.n)
+        if self.traj is not None:
+            self.traj.append_frame(sim.step, sim.time, s.x, s.v, s.w, s.radius, ids, necks=necks,
+                                   neck_data=neck_data, observables=obs)
+        if self.frames is not None and (self.n_frames % self.vtu_every == 0 or sim.step >= self.n_steps):
+            counts = np.bincount(necks.ravel(), minlength=sim.n) if len(necks) else np.zeros(sim.n, np.int64)
+            self.frames.write(sim.step, sim.time, s.x, s.radius, s.v, s.w, ids,
+                              point_data={"neck_count": counts.astype(np.float64),
+                                          "fixed": s.fixed.astype(np.float64)},
+                              necks=necks, neck_data=neck_data, meshes=self.meshes(sim))
+        self.n_frames += 1
+
+    def _close_writers(self):
+        if getattr(self, "traj", None) is not None:
+            self.traj.close()
+            self.traj = None
+        if getattr(self, "frames", None) is not None:
+            close = getattr(self.frames, "close", None)
+            if close:
+                close()
+
+    def final_aggregate(self, sim: Simulation) -> Aggregate:
+        s = sim.state
+        alive = s.neck_alive > 0
+        strengths = s.neck_strength[alive]
+        return Aggregate(positions=s.x.copy(), radii=s.radius.copy(), velocities=s.v.copy(),
+                         angular_velocities=s.w.copy(), fixed=s.fixed > 0, necks=s.neck_ij[alive].copy(),
+                         neck_strengths=strengths if np.all(np.isfinite(strengths)) else None)
+
+    def _write_final_state(self, sim: Simulation):
+        agg = self.final_aggregate(sim)
+        write_aggregate(self.outdir / "state_final.h5", agg, type="h5", r_part=self.r_part)
+        write_aggregate(self.outdir / "final.vtk", agg, type="vtk", r_part=self.r_part)
+        if agg.necks is not None:
+            write_neck_vtk(self.outdir / "necks_final.vtk", agg.positions, agg.necks, self.r_part,
+                           strengths=agg.neck_strengths)
+
+    def summary(self, sim: Simulation, final: bool) -> dict:
+        wall = sim.wall_time
+        steps = sim.step
+        energies = self._ledger(sim) if sim is not None else {}
+        outputs = sorted(str(f.relative_to(self.outdir)) for f in self.outdir.iterdir()
+                         if f.is_file() and f.name != "summary.json")
+        return {
+            "mode": self.mode, "variant": self.deck.variant, "deck": str(self.deck.path),
+            "n_particles": sim.n, "n_steps": self.n_steps, "steps_done": steps, "dt": self.dt,
+            "t_end": sim.time, "status": self.status if final or self.status != "completed" else "running",
+            "stop_reason": self.stop_reason, "message": "; ".join(self.messages),
+            "wall_time_s": wall, "particle_steps_per_s": (sim.n * steps / wall) if wall > 0 else None,
+            "threads": sim.threads, "active_effects": self.scene.active_effects(),
+            "counters": sim.counters(), "energies": energies,
+            "energy_balance_error": energies.get("energy_balance_error"),
+            "results": self.results, "outputs": outputs, "sootdem_version": __version__, "rng_seed": self.seed,
+            "memory_bytes_per_particle": sim.state.memory_bytes() / max(sim.n, 1),
+        }
+
+    def _write_summary(self, sim, final: bool) -> dict:
+        summary = _jsonable(self.summary(sim, final))
+        atomic_write_text(self.outdir / "summary.json", json.dumps(summary, indent=2) + "\n")
+        return summary
+
+    # -- checkpoints ---------------------------------------------------------------------------------
+    def _save_checkpoint(self, sim: Simulation):
+        arrays = sim.checkpoint_arrays()
+        extra = {"energy0": self.energy0, "energy_scale": self.energy_scale, "n_frames": self.n_frames,
+                 "threads": sim.threads, "wall_time": sim.wall_time, "mode": self.extra_state()}
+        with atomic_path(self.outdir / CHECKPOINT) as tmp:
+            with h5py.File(tmp, "w") as h5:
+                h5.attrs["format"] = "sootdem-checkpoint"
+                h5.attrs["sootdem_version"] = __version__
+                h5.attrs["deck"] = self.deck.to_toml()
+                h5.attrs["extra"] = json.dumps(extra)
+                for name, value in arrays.items():
+                    h5.create_dataset(name, data=value)
+
+    def _load_checkpoint(self, sim: Simulation):
+        path = self.outdir / CHECKPOINT
+        if not path.exists():
+            raise DeckError("no checkpoint to resume from", file=path,
+                            fix="a run writes checkpoint.h5 when it is interrupted or at output.checkpoint_every")
+        with h5py.File(path, "r") as h5:
+            arrays = {name: h5[name][()] for name in h5.keys()}
+            extra = json.loads(h5.attrs["extra"])
+        if int(extra["threads"]) != sim.threads:
+            raise DeckError(f"the checkpoint was written with {extra['threads']} threads, this run has "
+                            f"{sim.threads}", file=path, key="run.threads",
+                            fix=f"resume with --set run.threads={extra['threads']} for a bit-identical result")
+        sim.restore(arrays)
+        sim.wall_time = float(extra["wall_time"])
+        self.energy0 = extra["energy0"]
+        self.energy_scale = extra["energy_scale"]
+        self.n_frames = int(extra["n_frames"])
+        self.restore_extra_state(extra["mode"])
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+

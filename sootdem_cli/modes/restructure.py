@@ -1,0 +1,106 @@
+"""restructure: a free (or anchored) aggregate with necks compacted by a capillary coating (reference_io §3.4-3.9)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sootdem_cli.analysis.morphology import convexity_2d_all, convexity_3d, coordination_number, radius_of_gyration
+from sootdem_cli.engine import params as p
+from sootdem_cli.modes.common import deck_tables, gap_diagnostics, load_aggregate, setup_necks
+from sootdem_cli.modes.driver import ModeRun
+from sootdem_cli.scene.build import make_scene
+from sootdem_cli.scene.geometry import mesh_of, substrate_triangles
+
+
+def morphology(x, radius, gap, necks) -> dict:
+    c2 = convexity_2d_all(x, radius)
+    return {"radius_of_gyration": float(radius_of_gyration(x)),
+            "coordination_number": float(coordination_number(x, radius, gap)),
+            "neck_count": int(len(necks)), "convexity_3d": float(convexity_3d(x, radius)),
+            "convexity_2d_xy": float(c2["xy"]), "convexity_2d_xz": float(c2["xz"]),
+            "convexity_2d_yz": float(c2["yz"]), "convexity_2d_mean": float(c2["mean"])}
+
+
+class RestructureRun(ModeRun):
+    mode = "restructure"
+
+    def build_scene(self):
+        deck = self.deck
+        agg = load_aggregate(deck)
+        setup = setup_necks(deck, agg, self.rng)
+        self.neck_report = setup.report
+        self.neck_report.update(gap_diagnostics(setup.x, agg.radii, setup.necks))
+        tables = deck_tables(deck)
+        sub = substrate_triangles(float(deck.get("substrate", "size"))) if deck.has("substrate") else None
+        scene = make_scene(tables, setup.x, agg.radii, r_part=self.r_part, rho=self.rho, v=agg.velocities,
+                           w=agg.angular_velocities, fixed=agg.fixed, necks=setup.necks,
+                           neck_strength=setup.strengths, substrate_tris=sub)
+        if scene.has(p.EFF_SPHERE):
+            centre = scene.x.mean(axis=0)
+            if scene.IP[p.HEMISPHERE]:
+                centre[2] = 0.0
+            r0 = float(np.linalg.norm(scene.x - centre, axis=1).max())
+            scene.P[p.SPHERE_R0] = r0
+            scene.P[p.SPHERE_U] = r0 / float(deck.get("run", "t_tot"))
+        gap = deck.get("restructure", "coordination_gap")
+        self.gap = float(gap) if gap is not None else 0.1 * self.r_part
+        window = deck.get("restructure", "steady_window")
+        self.steady_window = float(window) if window else 0.0
+        self.steady_tol = float(deck.get("restructure", "steady_tol", 1e-3) or 1e-3)
+        self.history: list = []
+        return scene
+
+    def observables(self, sim):
+        m = morphology(sim.state.x, sim.state.radius, self.gap, sim.alive_necks())
+        m["neck_count"] = float(m["neck_count"])
+        if not self.history:
+            self.initial = {"time": sim.time, **m}
+        self.history.append((sim.time, m["radius_of_gyration"], m["coordination_number"]))
+        return m
+
+    def meshes(self, sim):
+        return {"substrate": mesh_of(sim.state.sub_tris)} if self.scene.has(p.EFF_SUBSTRATE) else {}
+
+    def should_stop(self, sim):
+        if self.steady_window <= 0 or len(self.history) < 3:
+            return None
+        t_now, rg_now, cn_now = self.history[-1]
+        past = [h for h in self.history if h[0] <= t_now - self.steady_window]
+        if not past:
+            return None
+        _, rg_then, cn_then = past[-1]
+        if (abs(rg_now - rg_then) <= self.steady_tol * rg_now
+                and abs(cn_now - cn_then) <= self.steady_tol * max(cn_now, 1e-12)):
+            return (f"compaction finished: Rg and coordination changed by less than {self.steady_tol:g} over "
+                    f"{self.steady_window:.3e} s")
+        return None
+
+    def extra_state(self):
+        return {"history": self.history, "initial": self.initial}
+
+    def restore_extra_state(self, state):
+        self.history = [tuple(h) for h in state.get("history", [])]
+        self.initial = state.get("initial")
+
+    def finish(self, sim):
+        s = sim.state
+        times = np.array([h[0] for h in self.history])
+        rg = np.array([h[1] for h in self.history])
+        final = morphology(s.x, s.radius, self.gap, sim.alive_necks())
+        t90 = None
+        drop = rg[0] - rg[-1]
+        if drop > 0:
+            reached = np.nonzero(rg <= rg[0] - 0.9 * drop)[0]
+            t90 = float(times[reached[0]]) if len(reached) else None
+        broken = s.neck_break_step[s.neck_break_step >= 0]
+        self.results = {
+            "morphology_initial": self.initial, "morphology_final": final,
+            "time_to_90pct_compaction_s": t90, "coordination_gap_m": self.gap,
+            "necks": {**self.neck_report, "broken": int(len(broken)),
+                      "first_break_s": float(broken.min() * self.dt) if len(broken) else None,
+                      "last_break_s": float(broken.max() * self.dt) if len(broken) else None},
+        }
+
+
+def run(deck, outdir, quiet=False, argv=None, resume=False):
+    return RestructureRun(deck, outdir, quiet, argv).run(resume=resume)

@@ -1,0 +1,52 @@
+"""Rigid bodies and placements: the square substrate, the pyramidal AFM tip, rotations (model.md §8)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def substrate_triangles(size: float) -> np.ndarray:
+    """The reference's square of side ``size`` in the plane z = 0, centred at the origin, as two triangles."""
+    h = 0.5 * size
+    v = np.array([[-h, -h, 0.0], [h, -h, 0.0], [h, h, 0.0], [-h, h, 0.0]])
+    return np.array([[v[0], v[1], v[2]], [v[2], v[3], v[0]]])
+
+
+def tip_triangles(apex, r_part: float) -> np.ndarray:
+    """Three-facet open pyramid with its apex at ``apex`` (model.md §8.3): base 5 r above the apex."""
+    apex = np.asarray(apex, np.float64)
+    b0 = apex + r_part * np.array([-6.0, -3.0, 5.0])
+    b1 = apex + r_part * np.array([6.0, -3.0, 5.0])
+    b2 = apex + r_part * np.array([0.0, 6.0, 5.0])
+    return np.array([[b0, b1, apex], [b1, b2, apex], [b2, b0, apex]])
+
+
+def rotation_xyz(rot_x: float, rot_y: float, rot_z: float) -> np.ndarray:
+    """R = Rx(rot_x) Ry(rot_y) Rz(rot_z), angles in degrees: z is applied first (the reference's order)."""
+    ax, ay, az = np.radians([rot_x, rot_y, rot_z])
+    cx, sx, cy, sy, cz, sz = np.cos(ax), np.sin(ax), np.cos(ay), np.sin(ay), np.cos(az), np.sin(az)
+    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    return rx @ ry @ rz
+
+
+def unhindered(x: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """Primaries with no other primary above them within a horizontal distance of r_i + r_j (§8.3)."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(x[:, :2])
+    reach = 2.0 * float(radius.max())
+    free = np.ones(len(x), bool)
+    for i, js in enumerate(tree.query_ball_point(x[:, :2], reach)):
+        for j in js:
+            if j != i and x[j, 2] > x[i, 2] and np.hypot(*(x[j, :2] - x[i, :2])) < radius[i] + radius[j]:
+                free[i] = False
+                break
+    return free
+
+
+def mesh_of(triangles: np.ndarray, offset=(0.0, 0.0, 0.0)):
+    """(points, triangle indices) of a body for the VTU writer."""
+    pts = triangles.reshape(-1, 3) + np.asarray(offset)
+    return pts, np.arange(len(pts)).reshape(-1, 3)
