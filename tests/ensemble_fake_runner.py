@@ -1,7 +1,8 @@
 """A stand-in for sootdem_cli.modes.run_deck in the sweep tests: fast, picklable, deterministic.
 
 Its summary numbers are a function of the deck's values and seed only, so two executors given the same
-runs must produce identical summary.json files. A deck with contact.mu_t == 0.5 fails on purpose; the
+runs must produce identical summary.json files. A deck with contact.mu_t == 0.5 fails on purpose (0.25: after writing
+a "failed" summary.json, as the real driver does; 0.75: the worker process dies); the
 environment variable FAKE_RUNNER_SLEEP (seconds) slows every run down, so that a sweep can be killed
 part way through. Every call appends a line to OUTDIR/calls.txt, so tests can count executions.
 """
@@ -25,6 +26,14 @@ def run(deck, outdir, quiet=False, argv=None):
         time.sleep(delay)
     if deck.get("contact", "mu_t") == 0.5:
         raise RuntimeError("synthetic failure for mu_t = 0.5")
+    if deck.get("contact", "mu_t") == 0.75:
+        os._exit(3)  # a crash that takes the worker process down (segfault, OOM killer)
+    if deck.get("contact", "mu_t") == 0.25:
+        # As the real driver does: an intermediate summary first, then the failure's own summary.
+        for status in ("running", "failed"):
+            with open(outdir / "summary.json", "w", encoding="utf-8") as fh:
+                json.dump({"status": status, "message": "blew up at step 7"}, fh)
+        raise RuntimeError("non-finite state at step 7")
     seed = int(deck.get("run", "rng_seed"))
     k_n = float(deck.get("contact", "k_n"))
     f_coat = float(deck.get("coating", "f_coat_max", 0.0))

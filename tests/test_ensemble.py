@@ -286,17 +286,41 @@ def test_failing_run_is_reported_and_others_finish(project):
     assert len((project / "out" / "runs" / "run_0002" / "calls.txt").read_text().split()) == 2
 
 
-def test_execute_run_skips_finished_and_reruns_half_written(project):
-    spec = load_sweep(write_sweep(project, '[sweep]\nn_seeds = 3\n'))
+def test_execute_run_skips_only_finished_summaries(project):
+    spec = load_sweep(write_sweep(project, '[sweep]\nn_seeds = 4\n'))
     sweep = prepare(spec, project / "out")
-    first, second, third = sweep.runs
+    first, second, third, fourth = sweep.runs
     assert execute_run(first.deck, first.outdir, FAKE)["status"] == "ok"
     assert execute_run(first.deck, first.outdir, FAKE)["status"] == "skipped"
     (second.outdir / "summary.json").write_text('{"mode": "restr')  # a run killed while writing
+    (third.outdir / "summary.json").write_text('{"status": "running"}')  # killed while running
+    (fourth.outdir / "summary.json").write_text('{"status": "stopped: steady"}')
     outcome = run_sweep(sweep, jobs=2, runner=FAKE, quiet=True)
-    assert [r["status"] for r in outcome.results] == ["skipped", "ok", "ok"]
+    assert [r["status"] for r in outcome.results] == ["skipped", "ok", "ok", "skipped"]
     assert json.loads((second.outdir / "summary.json").read_text())["rng_seed"] == 1
+    assert json.loads((third.outdir / "summary.json").read_text())["status"] == "completed"
     assert len((first.outdir / "calls.txt").read_text().split()) == 1
+
+
+def test_a_crashing_worker_is_blamed_on_its_run_only(project):
+    path = write_sweep(project, '[sweep]\nn_seeds = 3\n[vary]\n"contact.mu_t" = [1.0, 0.75]\n')
+    outcome = run_sweep(prepare(load_sweep(path), project / "out"), jobs=2, runner=FAKE, quiet=True)
+    assert [r["status"] for r in outcome.results] == ["ok"] * 3 + ["failed"] * 3
+    assert all("worker process" in r["error"] for r in outcome.failed)
+    assert (project / "out" / "runs" / "run_0004" / "error.txt").read_text().startswith("the worker process")
+
+
+def test_a_run_that_leaves_a_failed_summary_is_failed_not_finished(project):
+    sweep = prepare(load_sweep(write_sweep(project, '[vary]\n"contact.mu_t" = [1.0, 0.25]\n')), project / "out")
+    outcome = run_sweep(sweep, jobs=1, runner=FAKE, quiet=True)
+    assert [r["status"] for r in outcome.results] == ["ok", "failed"]
+    assert "non-finite state" in outcome.results[1]["error"]
+    again = run_sweep(sweep, jobs=1, runner=FAKE, quiet=True)
+    assert [r["status"] for r in again.results] == ["skipped", "failed"]
+    rows = collect(project / "out", plots=False).rows
+    assert [r["status"] for r in rows] == ["ok", "failed"]
+    assert rows[1]["error"].startswith("RuntimeError: non-finite state")
+    assert rows[1]["summary.status"] == "failed"
 
 
 def test_resume_after_a_killed_sweep(project):
@@ -344,8 +368,20 @@ def draw(rng, feature, mode, sigma, size=None):
     return rng.lognormal(mu, sigma, size)
 
 
+def test_lognormal_fit_recovers_the_papers_parameters():
+    rng = np.random.default_rng(7)
+    for truth in TRUE.values():
+        for feature, (mode, sigma) in truth.items():
+            fit = lognormal_fit(draw(rng, feature, mode, sigma, 2000))
+            assert fit["sigma"] == pytest.approx(sigma, rel=0.05)
+            mode_se = sigma * math.sqrt((1 + 2 * sigma ** 2) / 2000)
+            assert abs(math.log(fit["mode"] * feature_unit(feature)[1] / mode)) < max(0.05, 3 * mode_se)
+
+
 def test_collect_recovers_known_lognormal_parameters(project):
-    n_seeds, per_run = 2000, 2
+    # Few runs with many intermediate peaks each: run folders are slow to create and delete on some
+    # file systems, and the pooled lists still give 2000 samples per group.
+    n_seeds, per_run = 50, 40
     spec = load_sweep(write_sweep(project, f"""
 [sweep]
 n_seeds = {n_seeds}
@@ -373,21 +409,22 @@ n_seeds = {n_seeds}
     result = collect(project / "out")
     assert result.count("ok") == 2 * n_seeds - 2 and result.count("failed") == 1 and result.count("pending") == 1
     for row in result.afm:
-        mode, sigma = TRUE[row["coating.f_coat_max"]][row["feature"]]
-        expected_n = (n_seeds - (2 if row["coating.f_coat_max"] == 1e-11 else 0)) * (
-            per_run if row["feature"] in LIST_FEATURES else 1)
-        assert row["n"] == expected_n
+        group, feature = row["coating.f_coat_max"], row["feature"]
+        mode, sigma = TRUE[group][feature]
+        runs = n_seeds - (2 if group == 1e-11 else 0)
+        assert row["n_runs"] == runs
+        assert row["n"] == runs * (per_run if feature in LIST_FEATURES else 1)
+        assert row["unit"] == feature_unit(feature)[0]
         # Exactly the fit of the pooled samples (closed form of the log-normal MLE with loc = 0) ...
-        logs = np.log(pooled[(row["coating.f_coat_max"], row["feature"])])
-        factor = feature_unit(row["feature"])[1]
+        logs = np.log(pooled[(group, feature)])
         assert row["sigma"] == pytest.approx(logs.std(), rel=1e-6)
-        assert row["mode"] == pytest.approx(math.exp(logs.mean() - logs.var()) * factor, rel=1e-6)
-        # ... and close to the truth: sigma within 5 %; the mode exp(mu - sigma^2) within 5 % or three
-        # standard errors, since its spread grows with sigma (about 8 % at sigma 1.5 with 2000 samples).
-        assert row["sigma"] == pytest.approx(sigma, rel=0.05), row
-        mode_se = sigma * math.sqrt((1 + 2 * sigma ** 2) / row["n"])
-        assert abs(math.log(row["mode"] / mode)) < max(0.05, 3 * mode_se), row
-        assert row["unit"] == feature_unit(row["feature"])[0]
+        assert row["mode"] == pytest.approx(math.exp(logs.mean() - logs.var()) * feature_unit(feature)[1], rel=1e-6)
+        # ... and, for the pooled intermediate peaks (~2000 samples), the truth within a few %. The mode
+        # exp(mu - sigma^2) spreads more as sigma grows: allow three standard errors when that is more.
+        if feature in LIST_FEATURES:
+            assert row["sigma"] == pytest.approx(sigma, rel=0.05), row
+            mode_se = sigma * math.sqrt((1 + 2 * sigma ** 2) / row["n"])
+            assert abs(math.log(row["mode"] / mode)) < max(0.05, 3 * mode_se), row
 
     text = result.text
     for title in ("Table 1: forces (nN)", "Table 2: displacements (um)", "Table 3: energies (fJ)"):

@@ -348,7 +348,13 @@ def _run_local(todo, jobs, runner, results, quiet, stream, total) -> list[dict]:
             # A worker died (a crash in compiled code, the OOM killer, os._exit): the pool takes every
             # unfinished run down with it. The runs that had started are the suspects; each reruns alone
             # afterwards, so that a crash is blamed on the run that caused it and the rest go on.
-            started = [r for r in remaining if (r.outdir / MARKER).exists() and not finished(r.outdir)]
+            for r in [r for r in remaining if finished(r.outdir)]:
+                # It finished before the pool broke; only its reply was lost.
+                remaining.remove(r)
+                res = {"id": r.id, "status": "ok", "error": None, "duration_s": None}
+                results.append(res)
+                progress.update(res)
+            started = [r for r in remaining if (r.outdir / MARKER).exists()]
             suspects.extend(started)
             pending = [r for r in remaining if r not in started]
             for r in started:
