@@ -116,7 +116,10 @@ def _first_line(path: Path) -> str | None:
         text = path.read_text(encoding="utf-8", errors="replace")
     except OSError:
         return None
-    return text.strip().splitlines()[0] if text.strip() else "failed (empty error.txt)"
+    if not text.strip():
+        return "failed (empty error.txt)"
+    line = text.strip().splitlines()[0]
+    return line if len(line) <= 400 else line[:397] + "..."
 
 
 def _flatten(prefix: str, obj: dict, out: dict) -> None:

@@ -78,8 +78,10 @@ def sweep_cmd(sweep_path: Path, outdir: Path | None, jobs: int | None, scheduler
       aggregates = ["aggs/*.vtk"]           # or a list of files
 
     Runs go to SWEEPDIR/runs/run_NNNN/ (deck.toml, summary.json, ...); SWEEPDIR/sweep.json lists them with
-    their varied values. Rerunning resumes: runs with a summary.json are skipped. A failing run leaves
-    runs/<id>/error.txt and does not stop the others; the exit status is then 1.
+    their varied values. Rerunning resumes: finished runs (a summary.json with status completed or
+    stopped) are skipped. A failing run leaves runs/<id>/error.txt and does not stop the others; the exit
+    status is then 1. On a Dask cluster every worker needs sootdem installed and SWEEPDIR on a shared
+    file system.
 
     \b
     Examples:

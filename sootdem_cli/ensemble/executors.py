@@ -152,7 +152,8 @@ def execute_run(deck_path: str | os.PathLike, outdir: str | os.PathLike,
                                f"{written.get('message') or 'no message'}")
     except (Exception, SystemExit) as exc:
         message = " ".join(f"{type(exc).__name__}: {exc}".split())
-        result.update(status="failed", error=message)
+        # Compiler errors run to pages; the progress line gets the start, error.txt keeps all of it.
+        result.update(status="failed", error=message if len(message) <= 400 else message[:397] + "...")
         try:
             _write_text(outdir / ERROR, message + "\n\n" + traceback.format_exc())
         except OSError:
@@ -289,6 +290,9 @@ def run_sweep(sweep, *, jobs: int | None = None, scheduler: str | None = None,
             (run.outdir / MARKER).unlink(missing_ok=True)
             todo.append(run)
     t0 = time.perf_counter()
+    if not todo:
+        # Nothing left: no pool to start and no cluster to reach (a finished sweep reruns anywhere).
+        return SweepResult(results, "nothing to run", 0.0)
     if scheduler:
         outcome = _run_dask(todo, scheduler, scheduler_source, runner, results, quiet, stream, len(sweep.runs),
                             connect_timeout)
@@ -328,8 +332,9 @@ def _run_local(todo, jobs, runner, results, quiet, stream, total) -> list[dict]:
         while pending:
             workers = min(jobs, len(pending))
             broken = False
-            with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
-                                        initargs=(threads,)) as pool:
+            pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                                          initargs=(threads,))
+            try:
                 futures = {pool.submit(execute_run, str(r.deck), str(r.outdir), runner): r for r in pending}
                 remaining = []
                 for fut in cf.as_completed(futures):
@@ -343,6 +348,9 @@ def _run_local(todo, jobs, runner, results, quiet, stream, total) -> list[dict]:
                     res["id"] = run.id
                     results.append(res)
                     progress.update(res)
+            finally:
+                # On Ctrl-C the queued runs must not start (a plain `with` would wait for all of them).
+                pool.shutdown(wait=True, cancel_futures=True)
             if not broken:
                 break
             # A worker died (a crash in compiled code, the OOM killer, os._exit): the pool takes every

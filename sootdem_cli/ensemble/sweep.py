@@ -474,7 +474,8 @@ def _run_error(spec: SweepSpec, run: Run, exc: DeckError) -> DeckError:
         table, name = ("vary", key) if key in spec.vary else ("", "")
         if key == AGGREGATE_KEY and key in spec.vary and "aggregates" in _raw_vary_keys(spec.path):
             name = "aggregates"
-        return _err(spec.path, f"{context}: {key}: {exc.detail}", table, name, exc.fix)
+        detail = exc.detail if table else f"{key}: {exc.detail}"
+        return _err(spec.path, f"{context}: {detail}", table, name, exc.fix)
     return DeckError(f"{context}: {exc.detail}", file=exc.file, key=exc.key, fix=exc.fix, line=exc.line)
 
 
