@@ -191,9 +191,32 @@ def run_cmd(deck_path: Path, outdir: Path | None, overrides: tuple[str, ...], qu
 
     summary = run_deck(deck, outdir, quiet=quiet, argv=list(sys.argv))
     if not quiet:
-        click.echo(f"done: mode {deck.mode}, results in {outdir}")
-        if summary:
-            _print_summary(summary)
+        _print_run_summary(summary, outdir)
+
+
+def _print_run_summary(summary: dict, outdir: Path) -> None:
+    """The few lines a user reads after a run; everything else is in OUTDIR/summary.json."""
+    click.echo(f"done: mode {summary.get('mode')}, {summary.get('status')}, results in {outdir}")
+    if summary.get("steps_done"):
+        speed = summary.get("particle_steps_per_s") or 0.0
+        click.echo(f"  {summary['n_particles']} primaries, {summary['steps_done']} steps in "
+                   f"{summary['wall_time_s']:.2f} s ({speed / 1e6:.2f} M particle-steps/s, "
+                   f"{summary.get('threads')} thread(s))")
+        click.echo(f"  effects: {', '.join(summary.get('active_effects') or []) or 'none'}")
+        err = summary.get("energy_balance_error")
+        if err is not None:
+            click.echo(f"  energy balance error: {err:.2e} (of the largest energy scale)")
+    if summary.get("message"):
+        click.echo(f"  {summary['message']}")
+    results = summary.get("results") or {}
+    for key, value in results.items():
+        if isinstance(value, dict):
+            flat = ", ".join(f"{k} = {_fmt(v)}" for k, v in value.items()
+                             if isinstance(v, (int, float, str)) and not isinstance(v, bool))
+            if flat:
+                click.echo(f"  {key}: {flat}")
+        elif not isinstance(value, list):
+            click.echo(f"  {key}: {_fmt(value)}")
 
 
 @main.command("check")
@@ -301,3 +324,112 @@ def params_cmd(mode: str | None) -> None:
 # More commands are registered below this line (resume, analyze, plot, study, sweep, collect). Keep each
 # one a small function: @main.command("name"), then @handle_errors, and @set_option when it reads a deck.
 # ---------------------------------------------------------------------------------------------------------
+
+
+@main.command("resume")
+@click.argument("outdir", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--quiet", is_flag=True, help="No progress bar and no summary.")
+@handle_errors
+def resume_cmd(outdir: Path, quiet: bool) -> None:
+    """Continue an interrupted run from OUTDIR/checkpoint.h5.
+
+    The continued trajectory is the one an uninterrupted run writes, bit for bit (same threads).
+
+    \b
+    Example:
+      sootdem resume out/restructure_example
+    """
+    from sootdem_cli.modes import resume
+
+    summary = resume(outdir, quiet=quiet, argv=list(sys.argv))
+    if not quiet:
+        _print_run_summary(summary, outdir)
+
+
+@main.command("analyze")
+@click.argument("path", type=click.Path(exists=True, path_type=Path))
+@click.option("--frame", "frames", type=int, multiple=True, help="Frame index of a trajectory (repeatable; "
+              "negative counts from the end). Default: every frame.")
+@click.option("--k0", type=float, default=1.3, show_default=True, help="Fractal prefactor for Df.")
+@click.option("--gap", type=float, default=None, help="Coordination gap threshold in m (default r/10).")
+@click.option("--type", "agg_type", default=None, help="Aggregate file type (default from the suffix).")
+@click.option("--r-part", type=float, default=14e-9, show_default=True,
+              help="Unit of vtk/mackowski coordinates in m.")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON (one object per frame).")
+@handle_errors
+def analyze_cmd(path: Path, frames, k0, gap, agg_type, r_part, as_json) -> None:
+    """Morphology of an aggregate file, a trajectory or a run's output folder.
+
+    Reports N, Rg (centres, and spheres with the 3/5 r^2 term), Df for k0, coordination number with its
+    gap, neck count and fraction, 3-D convexity, 2-D convexity of the xy, xz, yz projections, bounding box.
+
+    \b
+    Examples:
+      sootdem analyze inputs/data/example_aggregate_150.txt
+      sootdem analyze out/restructure_example --frame 0 --frame -1 --json
+    """
+    import json
+
+    from sootdem_cli.analysis.metrics import analyze_frames
+    from sootdem_cli.modes.driver import _jsonable
+
+    source = _frame_source(path, agg_type, r_part)
+    rows = analyze_frames(source, k0=k0, gap=gap, frames=list(frames) or None)
+    if as_json:
+        click.echo(json.dumps(_jsonable(rows), indent=2))
+        return
+    for row in rows:
+        click.echo(f"frame {row.get('frame')} (t = {_fmt(row.get('time'))} s)")
+        for key, value in row.items():
+            if key not in ("frame", "time"):
+                click.echo(f"  {key:<20} {_fmt(value)}")
+
+
+def _frame_source(path: Path, agg_type, r_part):
+    """A frame source (analysis.base) for a trajectory, an output folder or an aggregate file."""
+    if path.is_dir():
+        path = path / "trajectory.h5"
+        if not path.exists():
+            raise DeckError("no trajectory.h5 in this folder", file=path.parent)
+    if path.suffix in (".h5", ".hdf5"):
+        import h5py
+
+        with h5py.File(path, "r") as h5:
+            is_traj = "h5md" in h5
+        if is_traj:
+            from sootdem_cli.io.h5md import TrajectoryReader
+
+            return TrajectoryReader(path)
+    from sootdem_cli.analysis.base import ArrayFrames
+    from sootdem_cli.io.aggregates import read_aggregate
+
+    agg = read_aggregate(path, type=agg_type, r_part=r_part)
+    return ArrayFrames(agg.positions, agg.radii, agg.necks)
+
+
+@main.command("plot")
+@click.argument("outdir", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--only", "which", multiple=True, help="Only these plots (energies, morphology, "
+              "force_displacement, neck_energies, snapshot_first, snapshot_last).")
+@handle_errors
+def plot_cmd(outdir: Path, which) -> None:
+    """Write PNG plots of a run into OUTDIR/plots.
+
+    \b
+    Example:
+      sootdem plot out/restructure_example
+    """
+    from sootdem_cli.analysis.plots import make_plots
+
+    for path in make_plots(outdir, which=list(which) or None):
+        click.echo(f"wrote {path}")
+
+
+def _register_ensemble_commands() -> None:
+    from sootdem_cli.ensemble.commands import collect_cmd, sweep_cmd
+
+    main.add_command(sweep_cmd)
+    main.add_command(collect_cmd)
+
+
+_register_ensemble_commands()

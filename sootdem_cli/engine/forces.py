@@ -42,6 +42,7 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
     rate = P[p.COAT_RATE]
     rc_coat2 = P[p.COAT_RC] ** 2 if use_coat else -1.0
     cut2 = max(rc_vdw2, rc_coat2)
+    lagged = (flags & p.LAGGED_DASHPOTS) != 0
     damp = 0.0
     fric = 0.0
     n_contact = 0
@@ -76,7 +77,7 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
                 delta = rsum - d
                 if delta > 0.0:
                     dmp, frc = spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, s, P, p.CONTACT,
-                                           False, dt, f_out, tq_out)
+                                           False, lagged, dt, f_out, tq_out)
                     damp += dmp
                     fric += frc
                     pstate[s] = st | TOUCHING
@@ -115,7 +116,8 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
 
 
 @njit(cache=True)
-def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P, dt, f_out, tq_out, acc, cnt):
+def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P, lagged, dt, f_out, tq_out, acc,
+               cnt):
     """Bonded necks, evaluated whatever the distance of the pair (a neck never leaves a list)."""
     damp = 0.0
     n_eval = 0
@@ -137,7 +139,7 @@ def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, 
             ny = 0.0
             nz = 1.0
         dmp, _ = spring_pair(i, j, nx, ny, nz, radius[i] + radius[j] - d, v, w, vp, wp, radius, neck_hist, k, P,
-                             p.BOND, True, dt, f_out, tq_out)
+                             p.BOND, True, lagged, dt, f_out, tq_out)
         damp += dmp
         n_eval += 1
     acc[A_DAMP] += damp
@@ -146,7 +148,7 @@ def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, 
 
 @njit(cache=True)
 def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, base, A, h0, use_vdw, coat_fmax,
-               coat_cut, coat_rate, use_coat, dt, f, tq, acc, cnt, is_tip):
+               coat_cut, coat_rate, use_coat, lagged, dt, f, tq, acc, cnt, is_tip):
     """One rigid body (translated by oz along z, moving at vfz) acting on primaries lo..hi-1."""
     damp = 0.0
     fric = 0.0
@@ -172,7 +174,7 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
         delta = r - dist
         if delta > 0.0:
             fx, fy, fz, dmp, frc = spring_surface(i, nx, ny, nz, delta, v, w, vp, wp, radius, hist, P, base,
-                                                  vfz, dt, tq)
+                                                  vfz, lagged, dt, tq)
             damp += dmp
             fric += frc
             touch[i] = 1
@@ -198,7 +200,7 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
         f[i, 1] += fy
         f[i, 2] += fz
         # A moving body does work on the system at the rate (force on the primaries) . (body velocity).
-        work += fz * vfz * dt
+        work += fz * vfz
         tfx += fx
         tfy += fy
         tfz += fz
@@ -216,7 +218,7 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
 
 
 @njit(cache=True)
-def sphere_range(lo, hi, x, v, radius, cx, cy, cz, R, P, dt, f, acc, cnt):
+def sphere_range(lo, hi, x, v, vp, radius, cx, cy, cz, R, P, lagged, f, acc, cnt):
     """Drag of the shrinking coating sphere on the primaries at its surface (model.md §9.3)."""
     u = P[p.SPHERE_U]
     c = P[p.DRAG_C]
@@ -232,14 +234,15 @@ def sphere_range(lo, hi, x, v, radius, cx, cy, cz, R, P, dt, f, acc, cnt):
         ux = dx / dist
         uy = dy / dist
         uz = dz / dist
-        vr = v[i, 0] * ux + v[i, 1] * uy + v[i, 2] * uz
+        vd = v if lagged else vp
+        vr = vd[i, 0] * ux + vd[i, 1] * uy + vd[i, 2] * uz
         fx = c * (u - vr) * ux
         fy = c * (u - vr) * uy
         fz = c * (u - vr) * uz
         f[i, 0] += fx
         f[i, 1] += fy
         f[i, 2] += fz
-        work += (fx * v[i, 0] + fy * v[i, 1] + fz * v[i, 2]) * dt
+        work += fx * vp[i, 0] + fy * vp[i, 1] + fz * vp[i, 2]
         n_eval += 1
     acc[A_WORK] += work
     cnt[p.C_SPHERE] += n_eval
@@ -249,22 +252,23 @@ def sphere_range(lo, hi, x, v, radius, cx, cy, cz, R, P, dt, f, acc, cnt):
 def unary_range(lo, hi, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, body_touch, tip_state, sphere, P, IP,
                 dt, f, tq, acc, cnt):
     flags = IP[p.FLAGS]
+    lagged = (flags & p.LAGGED_DASHPOTS) != 0
     if (flags & p.EFF_SUBSTRATE) != 0:
         body_range(lo, hi, x, v, w, vp, wp, radius, sub_tris, 0.0, 0.0, body_hist[0], body_touch[0], P, p.SUBSTRATE,
                    P[p.SUB_A], P[p.SUB_H0], (flags & p.SUBSTRATE_VDW) != 0, P[p.SCOAT_FMAX], P[p.SCOAT_CUT],
-                   P[p.SCOAT_RATE], (flags & p.EFF_SURF_COAT) != 0, dt, f, tq, acc, cnt, False)
+                   P[p.SCOAT_RATE], (flags & p.EFF_SURF_COAT) != 0, lagged, dt, f, tq, acc, cnt, False)
         if (flags & p.EFF_SURF_COAT) != 0:
             cnt[p.C_SURF_COAT] += hi - lo
     if (flags & p.EFF_TIP) != 0:
         body_range(lo, hi, x, v, w, vp, wp, radius, tip_tris, tip_state[p.TS_OFFSET], tip_state[p.TS_VZ],
                    body_hist[1], body_touch[1], P, p.TIP, P[p.TIP_A], P[p.TIP_H0], (flags & p.TIP_VDW) != 0,
-                   0.0, 1.0, 1.0, False, dt, f, tq, acc, cnt, True)
+                   0.0, 1.0, 1.0, False, lagged, dt, f, tq, acc, cnt, True)
     if (flags & p.EFF_SPHERE) != 0:
-        sphere_range(lo, hi, x, vp, radius, sphere[0], sphere[1], sphere[2], sphere[3], P, dt, f, acc, cnt)
+        sphere_range(lo, hi, x, v, vp, radius, sphere[0], sphere[1], sphere[2], sphere[3], P, lagged, f, acc, cnt)
 
 
 @njit(cache=True)
-def applied_force(x, v, P, IP, dt, f, acc, cnt):
+def applied_force(x, vp, P, IP, f, acc, cnt):
     """Constant force pushing two chosen primaries apart along their line of centres (model.md §9.5)."""
     i = IP[p.APPLIED_I]
     j = IP[p.APPLIED_J]
@@ -281,7 +285,7 @@ def applied_force(x, v, P, IP, dt, f, acc, cnt):
     f[j, 0] -= F * dx
     f[j, 1] -= F * dy
     f[j, 2] -= F * dz
-    acc[A_WORK] += F * (dx * (v[i, 0] - v[j, 0]) + dy * (v[i, 1] - v[j, 1]) + dz * (v[i, 2] - v[j, 2])) * dt
+    acc[A_WORK] += F * (dx * (vp[i, 0] - vp[j, 0]) + dy * (vp[i, 1] - vp[j, 1]) + dz * (vp[i, 2] - vp[j, 2]))
     cnt[p.C_APPLIED] += 1
 
 
@@ -313,13 +317,13 @@ def forces_serial(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij
     tq[:, :] = 0.0
     pair_rows(0, n, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt, f, tq, acc[0], cnt[0])
     if (flags & p.EFF_NECK) != 0:
-        neck_range(0, neck_ij.shape[0], x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P, dt, f, tq, acc[0],
-                   cnt[0])
+        neck_range(0, neck_ij.shape[0], x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P,
+                   (flags & p.LAGGED_DASHPOTS) != 0, dt, f, tq, acc[0], cnt[0])
     sphere = sphere_geometry(x, P, IP, t) if (flags & p.EFF_SPHERE) != 0 else np.zeros(4)
     unary_range(0, n, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, body_touch, tip_state, sphere, P, IP, dt,
                 f, tq, acc[0], cnt[0])
     if (flags & p.EFF_APPLIED) != 0:
-        applied_force(x, vp, P, IP, dt, f, acc[0], cnt[0])
+        applied_force(x, vp, P, IP, f, acc[0], cnt[0])
 
 
 @njit(cache=True, parallel=True)
@@ -339,7 +343,7 @@ def forces_parallel(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_
                   fb, tb, acc[c], cnt[c])
         if use_necks:
             neck_range(neck_chunks[c], neck_chunks[c + 1], x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P,
-                       dt, fb, tb, acc[c], cnt[c])
+                       (flags & p.LAGGED_DASHPOTS) != 0, dt, fb, tb, acc[c], cnt[c])
     for i in prange(n):
         for d in range(3):
             sf = 0.0
@@ -357,4 +361,4 @@ def forces_parallel(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_
             unary_range(lo, hi, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, body_touch, tip_state, sphere,
                         P, IP, dt, f, tq, acc[c], cnt[c])
     if (flags & p.EFF_APPLIED) != 0:
-        applied_force(x, vp, P, IP, dt, f, acc[0], cnt[0])
+        applied_force(x, vp, P, IP, f, acc[0], cnt[0])

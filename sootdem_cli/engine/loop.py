@@ -45,7 +45,13 @@ def tip_velocity(P, t):
 @njit(cache=True)
 def evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive,
                     sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, f, tq, fbuf, tqbuf,
-                    chunk_rows, neck_chunks, acc, cnt, ledger, counters):
+                    chunk_rows, neck_chunks, acc, cnt, ledger, counters, weight):
+    """Forces at the current state; ``dt`` advances the springs (0 for the evaluation before the first step).
+
+    Powers (damping, external work) are integrated with the trapezoid rule that velocity Verlet implies:
+    a force acts through two half-kicks, so its power counts dt/2 at the first evaluation (weight 0.5) and dt
+    at every step, and the output subtracts the half-kick still to come (params.L_*_POWER).
+    """
     acc[:, :] = 0.0
     cnt[:, :] = 0
     if use_parallel:
@@ -57,14 +63,24 @@ def evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist,
                       tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, f, tq, fbuf, tqbuf, chunk_rows,
                       neck_chunks, acc, cnt)
     tip_fz = 0.0
+    damping = 0.0
+    work = 0.0
+    tip_work = 0.0
     for c in range(acc.shape[0]):
-        ledger[p.L_DAMPING] += acc[c, A_DAMP]
+        damping += acc[c, A_DAMP]
         ledger[p.L_FRICTION] += acc[c, A_FRIC]
-        ledger[p.L_WORK] += acc[c, A_WORK]
-        ledger[p.L_TIP_WORK] += acc[c, A_TIP_WORK]
+        work += acc[c, A_WORK]
+        tip_work += acc[c, A_TIP_WORK]
         tip_fz += acc[c, A_TIP_FZ]
         for k in range(cnt.shape[1]):
             counters[k] += cnt[c, k]
+    step_dt = weight * P[p.DT]
+    ledger[p.L_DAMPING] += damping * step_dt
+    ledger[p.L_WORK] += work * step_dt
+    ledger[p.L_TIP_WORK] += tip_work * step_dt
+    ledger[p.L_DAMPING_POWER] = damping
+    ledger[p.L_WORK_POWER] = work
+    ledger[p.L_TIP_POWER] = tip_work
     # The force the primaries exert on the tip: tension (adhesion pulling the tip down) is negative.
     tip_state[p.TS_F_RAW] = -tip_fz
 
@@ -151,9 +167,6 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
     breaking = (flags & (p.BREAK_PSI | p.BREAK_STRENGTH)) != 0
     record_period = IP[p.RECORD_PERIOD]
     box = P[p.BOX_HALF]
-    # Dashpots on the half-step velocity (the reference's leapfrog: first order, stable for nu dt < 2), or
-    # on the velocity predicted at the end of the step (second order, stable for nu dt < 1).
-    predict = 0.5 * dt if IP[p.DASHPOT_PREDICTED] else 0.0
     n_chunks = fbuf.shape[0]
     status[0] = p.ST_OK
     status[1] = 0
@@ -170,8 +183,10 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
                     w[i, d] += 0.5 * dt * tq[i, d] * inv_inertia[i]
             for d in range(3):
                 x[i, d] += v[i, d] * dt
-                vp[i, d] = v[i, d] + predict * f[i, d] * inv_mass[i]
-                wp[i, d] = w[i, d] + predict * tq[i, d] * inv_inertia[i]
+                # The velocity predicted at the end of the step: the dashpots' power (and, unless they are
+                # lagged, their force) uses it.
+                vp[i, d] = v[i, d] + 0.5 * dt * f[i, d] * inv_mass[i]
+                wp[i, d] = w[i, d] + 0.5 * dt * tq[i, d] * inv_inertia[i]
             ddx = x[i, 0] - x_ref[i, 0]
             ddy = x[i, 1] - x_ref[i, 1]
             ddz = x[i, 2] - x_ref[i, 2]
@@ -190,7 +205,7 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
             counters[p.C_REBUILDS] += 1
         evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist,
                         neck_alive, sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP, t_new, dt, f, tq,
-                        fbuf, tqbuf, chunk_rows, neck_chunks, acc, cnt, ledger, counters)
+                        fbuf, tqbuf, chunk_rows, neck_chunks, acc, cnt, ledger, counters, 1.0)
         bad = -1
         for i in range(n):
             if not fixed[i]:

@@ -61,7 +61,6 @@ APPLIED_J = 2
 REBUILD_PERIOD = 3   # > 0 forces a fixed neighbour-list rebuild period
 RECORD_PERIOD = 4    # steps between force-curve samples of the AFM tip
 HEMISPHERE = 5
-DASHPOT_PREDICTED = 6  # 1: dashpots act on the predicted end-of-step velocity (2nd order, stable for nu dt < 1)
 N_IP = 8
 
 # Effect bits of IP[FLAGS]: a scene switches on only the effects its deck names.
@@ -79,6 +78,8 @@ BREAK_PSI = 1 << 10
 BREAK_STRENGTH = 1 << 11
 SUBSTRATE_VDW = 1 << 12
 TIP_VDW = 1 << 13
+# Dashpots on the half-step velocity (the reference's leapfrog) instead of the predicted end-of-step one.
+LAGGED_DASHPOTS = 1 << 14
 
 EFFECT_NAMES = {
     EFF_CONTACT: "contact", EFF_NECK: "necks", EFF_VDW: "van der Waals", EFF_COAT_PAIR: "coating (pair)",
@@ -97,6 +98,8 @@ COUNTER_NAMES = ("contact", "necks", "vdw", "coating_pair", "substrate", "tip", 
 
 # Energy accumulated along the run (per thread, summed): dissipation and the work of external forces.
 L_DAMPING, L_FRICTION, L_FRACTURE, L_WORK, L_TIP_WORK = range(5)
+# The powers of the last evaluation: its force has had only the first of its two half-kicks at output time.
+L_DAMPING_POWER, L_WORK_POWER, L_TIP_POWER = range(5, 8)
 N_LEDGER = 8
 LEDGER_NAMES = ("dissipated_damping", "dissipated_friction", "dissipated_fracture", "work_external",
                 "work_tip")

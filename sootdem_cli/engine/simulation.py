@@ -63,7 +63,7 @@ class Simulation:
         evaluate_forces(self.use_parallel, s.x, s.v, s.w, s.v, s.w, s.radius, s.row_start, s.nbr, s.hist, s.pstate,
                         s.neck_ij, s.neck_hist, s.neck_alive, s.sub_tris, s.tip_tris, s.body_hist, s.body_touch,
                         s.tip_state, s.P, s.IP, self.time, dt_springs, s.f, s.tq, s.fbuf, s.tqbuf, s.chunk_rows,
-                        s.neck_chunks, s.acc, s.cnt, s.ledger, s.counters)
+                        s.neck_chunks, s.acc, s.cnt, s.ledger, s.counters, 0.5)
 
     def run(self, n_steps: int) -> int:
         """Advance ``n_steps`` steps (fewer if the AFM record is full). Raises RunError on a non-finite state."""
@@ -107,6 +107,11 @@ class Simulation:
         out = {name: float(val) for name, val in zip(STORED_NAMES, stored)}
         for k, name in enumerate(p.LEDGER_NAMES):
             out[name] = float(s.ledger[k])
+        # The last evaluation's force has had one of its two half-kicks: so has its power.
+        half = 0.5 * self.scene.dt
+        out["dissipated_damping"] -= half * float(s.ledger[p.L_DAMPING_POWER])
+        out["work_external"] -= half * float(s.ledger[p.L_WORK_POWER])
+        out["work_tip"] -= half * float(s.ledger[p.L_TIP_POWER])
         kinetic = out["kinetic_translational"] + out["kinetic_rotational"]
         potential = sum(out[k] for k in STORED_NAMES[2:])
         dissipated = out["dissipated_damping"] + out["dissipated_friction"] + out["dissipated_fracture"]

@@ -133,25 +133,30 @@ def _surface_velocities(i, nx, ny, nz, arm, r, v, w, vfz):
 
 
 @njit(cache=True, inline="always")
-def spring_surface(i, nx, ny, nz, delta, v, w, vp, wp, radius, hist, P, base, vfz, dt, tq_out):
+def spring_surface(i, nx, ny, nz, delta, v, w, vp, wp, radius, hist, P, base, vfz, lagged, dt, tq_out):
     """Contact of primary i with a body point moving at (0, 0, vfz); the history slot is the primary's index.
 
-    Returns (fx, fy, fz, damping, friction): the force on i (torque is accumulated into tq_out).
+    Returns (fx, fy, fz, damping power, friction loss): the force on i (torque goes into tq_out).
     """
     r = radius[i]
     arm = r - delta
     (_, vtx, vty, vtz, vrx, vry, vrz, vox, voy, voz) = _surface_velocities(i, nx, ny, nz, arm, r, v, w, vfz)
-    (u_app, utx, uty, utz, urx, ury, urz, uox, uoy, uoz) = _surface_velocities(i, nx, ny, nz, arm, r, vp, wp,
+    (w_app, wtx, wty, wtz, wrx, wry, wrz, wox, woy, woz) = _surface_velocities(i, nx, ny, nz, arm, r, vp, wp,
                                                                               vfz)
+    if lagged:
+        (u_app, utx, uty, utz, urx, ury, urz, uox, uoy, uoz) = _surface_velocities(i, nx, ny, nz, arm, r, v, w,
+                                                                                  vfz)
+    else:
+        (u_app, utx, uty, utz, urx, ury, urz, uox, uoy, uoz) = (w_app, wtx, wty, wtz, wrx, wry, wrz, wox, woy, woz)
     f_n = P[base + p.K_N] * delta + P[base + p.G_N] * u_app
-    damping = P[base + p.G_N] * u_app * u_app * dt
-    ftx, fty, ftz, d_t, fr_t = shear_mode(hist, i, 0, nx, ny, nz, vtx, vty, vtz, utx, uty, utz, P[base + p.K_T],
+    damping = P[base + p.G_N] * u_app * w_app
+    ftx, fty, ftz, d_t, fr_t = shear_mode(hist, i, 0, nx, ny, nz, vtx, vty, vtz, utx, uty, utz, wtx, wty, wtz, P[base + p.K_T],
                                           P[base + p.G_T], P[base + p.MU_T], P[base + p.PHI_T], f_n, dt, False,
                                           True)
-    frx, fry, frz, d_r, fr_r = shear_mode(hist, i, 1, nx, ny, nz, vrx, vry, vrz, urx, ury, urz, P[base + p.K_R],
+    frx, fry, frz, d_r, fr_r = shear_mode(hist, i, 1, nx, ny, nz, vrx, vry, vrz, urx, ury, urz, wrx, wry, wrz, P[base + p.K_R],
                                           P[base + p.G_R], P[base + p.MU_R], P[base + p.PHI_R], f_n, dt, False,
                                           True)
-    fox, foy, foz, d_o, fr_o = shear_mode(hist, i, 2, nx, ny, nz, vox, voy, voz, uox, uoy, uoz, P[base + p.K_O],
+    fox, foy, foz, d_o, fr_o = shear_mode(hist, i, 2, nx, ny, nz, vox, voy, voz, uox, uoy, uoz, wox, woy, woz, P[base + p.K_O],
                                           P[base + p.G_O], P[base + p.MU_O], P[base + p.PHI_O], f_n, dt, True,
                                           True)
     tq_out[i, 0] += -arm * (ny * ftz - nz * fty) + arm * (ny * frz - nz * fry) + r * fox

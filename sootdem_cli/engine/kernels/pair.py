@@ -113,13 +113,15 @@ def relative_velocities(i, j, nx, ny, nz, a_i, a_j, a_roll, r_eff, v, w):
 
 
 @njit(cache=True, inline="always")
-def spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, slot, P, base, bonded, dt, f_out, tq_out):
+def spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, slot, P, base, bonded, lagged, dt, f_out,
+                tq_out):
     """Normal + tangential + rolling + torsional spring-dashpots between i and j, accumulated into the outputs.
 
     ``v, w`` are the half-step velocities (they advance the springs), ``vp, wp`` the velocities predicted
-    at the end of the step (they drive the dashpots). ``base`` selects the parameter block (contact or
-    bond). A bonded pair has no Coulomb limit and acts in tension too; a frictional contact exists only
-    while delta > 0 (the caller checks). Returns (damping loss, friction loss) over this step.
+    at the end of the step; the dashpots act on the first (``lagged``, the reference) or the second. ``base``
+    selects the parameter block (contact or bond). A bonded pair has no Coulomb limit and acts in tension
+    too; a frictional contact exists only while delta > 0 (the caller checks).
+    Returns (damping power, friction loss over this step).
     """
     ri = radius[i]
     rj = radius[j]
@@ -129,19 +131,24 @@ def spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, slot, P, ba
     a_roll = r_eff - 0.5 * delta
     (_, vtx, vty, vtz, vrx, vry, vrz, vox, voy, voz) = relative_velocities(
         i, j, nx, ny, nz, a_i, a_j, a_roll, r_eff, v, w)
-    (u_app, utx, uty, utz, urx, ury, urz, uox, uoy, uoz) = relative_velocities(
+    (w_app, wtx, wty, wtz, wrx, wry, wrz, wox, woy, woz) = relative_velocities(
         i, j, nx, ny, nz, a_i, a_j, a_roll, r_eff, vp, wp)
+    if lagged:
+        (u_app, utx, uty, utz, urx, ury, urz, uox, uoy, uoz) = relative_velocities(
+            i, j, nx, ny, nz, a_i, a_j, a_roll, r_eff, v, w)
+    else:
+        (u_app, utx, uty, utz, urx, ury, urz, uox, uoy, uoz) = (w_app, wtx, wty, wtz, wrx, wry, wrz, wox, woy, woz)
     f_n = P[base + p.K_N] * delta + P[base + p.G_N] * u_app
-    damping = P[base + p.G_N] * u_app * u_app * dt
+    damping = P[base + p.G_N] * u_app * w_app
 
     limited = not bonded
-    ftx, fty, ftz, d_t, fr_t = shear_mode(hist, slot, 0, nx, ny, nz, vtx, vty, vtz, utx, uty, utz,
+    ftx, fty, ftz, d_t, fr_t = shear_mode(hist, slot, 0, nx, ny, nz, vtx, vty, vtz, utx, uty, utz, wtx, wty, wtz,
                                           P[base + p.K_T], P[base + p.G_T], P[base + p.MU_T], P[base + p.PHI_T],
                                           f_n, dt, False, limited)
-    frx, fry, frz, d_r, fr_r = shear_mode(hist, slot, 1, nx, ny, nz, vrx, vry, vrz, urx, ury, urz,
+    frx, fry, frz, d_r, fr_r = shear_mode(hist, slot, 1, nx, ny, nz, vrx, vry, vrz, urx, ury, urz, wrx, wry, wrz,
                                           P[base + p.K_R], P[base + p.G_R], P[base + p.MU_R], P[base + p.PHI_R],
                                           f_n, dt, False, limited)
-    fox, foy, foz, d_o, fr_o = shear_mode(hist, slot, 2, nx, ny, nz, vox, voy, voz, uox, uoy, uoz,
+    fox, foy, foz, d_o, fr_o = shear_mode(hist, slot, 2, nx, ny, nz, vox, voy, voz, uox, uoy, uoz, wox, woy, woz,
                                           P[base + p.K_O], P[base + p.G_O], P[base + p.MU_O], P[base + p.PHI_O],
                                           f_n, dt, True, limited)
 

@@ -18,8 +18,12 @@ from numba import njit
 
 
 @njit(cache=True, inline="always")
-def shear_mode(hist, slot, m, nx, ny, nz, vx, vy, vz, ux, uy, uz, k, g, mu, phi, f_load, dt, torsion, limited):
-    """Advance spring ``hist[slot, m]``; return (f, damping loss, friction loss) over this step.
+def shear_mode(hist, slot, m, nx, ny, nz, vx, vy, vz, ux, uy, uz, wx, wy, wz, k, g, mu, phi, f_load, dt, torsion,
+               limited):
+    """Advance spring ``hist[slot, m]``; return (f, damping power, friction loss over this step).
+
+    The damping power is -f_damping . w with w the relative velocity predicted at the end of the step:
+    the rate at which the dashpot takes energy out of the particles (the ledger integrates it).
 
     The spring moves with the half-step relative velocity v (exactly the displacement of the last step);
     the dashpot acts on u: the same half-step velocity (the reference's scheme, first order: 2.8 % error in
@@ -61,7 +65,7 @@ def shear_mode(hist, slot, m, nx, ny, nz, vx, vy, vz, ux, uy, uz, k, g, mu, phi,
     fx = -k * sx - g * ux
     fy = -k * sy - g * uy
     fz = -k * sz - g * uz
-    damping = g * (ux * ux + uy * uy + uz * uz) * dt
+    damping = g * (ux * wx + uy * wy + uz * wz)
     friction = 0.0
     if limited:
         f_static = mu * (f_load if f_load > 0.0 else 0.0)
