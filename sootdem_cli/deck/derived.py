@@ -128,6 +128,15 @@ def enforce_dt_check(deck, max_fraction: float = 0.3) -> list[str]:
     policy = deck.get("run", "dt_check", "warn")
     if policy == "off":
         return []
+    rep = stability_report(deck, max_fraction)
+    # Beyond the stability limit the run can only produce garbage: refuse it whatever the policy.
+    damping_limit = 1.0 if deck.get("run", "dashpot", "lagged") == "predicted" else 2.0
+    if rep["dt_ratio_max"] > 1.0 or rep["nu_dt_max"] >= damping_limit:
+        what = (f"{rep['dt_ratio_max']:.2f} of the critical step of {rep['stiffest']}" if rep["dt_ratio_max"] > 1.0
+                else f"nu*dt = {rep['nu_dt_max']:.2f} for {rep['strongest_damper']} (stable below {damping_limit:g})")
+        raise DeckError(f"run.dt = {rep['dt']:.3g} s is beyond the stability limit: {what}",
+                        file=deck.source("run", "dt") or deck.path, key="run.dt",
+                        fix=f"use dt <= {rep['safe_dt']:.3g} s (or run.dt_check = \"off\" to run anyway)")
     found = dt_warnings(deck, max_fraction)
     if found and policy == "error":
         raise DeckError(found[0], file=deck.source("run", "dt") or deck.path, key="run.dt",

@@ -23,6 +23,9 @@ MODE_NAMES = ("generate", "neck", "deposit", "deform", "afm", "restructure")
 
 
 def run_deck(deck, outdir: Path, quiet: bool = False, argv: list[str] | None = None, resume: bool = False) -> dict:
+    from sootdem_cli.deck.derived import enforce_dt_check
+
+    enforce_dt_check(deck)  # refuses a dt beyond the stability limit; the CLI prints the milder warnings
     runners = _registry()
     runner = runners.get(deck.mode)
     if runner is None:

@@ -17,9 +17,13 @@ def deck_tables(deck) -> dict:
 
 
 def load_aggregate(deck) -> Aggregate:
+    from sootdem_cli.scene.checks import check_start_overlaps
+
     path = deck.get("aggregate", "path")
-    return read_aggregate(path, type=deck.get("aggregate", "type"), units=deck.get("aggregate", "units"),
-                          r_part=float(deck.get("material", "r_part")))
+    agg = read_aggregate(path, type=deck.get("aggregate", "type"), units=deck.get("aggregate", "units"),
+                         r_part=float(deck.get("material", "r_part")))
+    check_start_overlaps(agg.positions, agg.radii, file=path)
+    return agg
 
 
 @dataclass

@@ -1,0 +1,138 @@
+"""Engine throughput: particle-steps per second for the reference's restructuring scene and for larger
+generated aggregates, memory per particle, JIT compile time, and the cost of each effect.
+
+Run: `make bench` (or `.venv/bin/python benchmarks/engine.py [--quick]`). Numbers are printed, not asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+R = 14e-9
+REFERENCE = {"1 thread": 1.55e6, "2 threads": 2.65e6}   # C++ reference, restructuring scene, this machine
+RESTRUCTURE_TABLES = {
+    "run": {"dt": 5e-14, "r_verlet": 70e-9, "neighbor_update_period": None},
+    "contact": {}, "neck": {}, "vdw": {"A": 1e-19, "h0": 1e-9},
+    "coating": {"f_coat_max": 1e-11, "f_coat_cutoff": 56e-9, "f_coat_drop_rate": 178571429.0},
+}
+
+
+def restructure_scene(x, radius=None, tables=None, seed=0):
+    from sootdem_cli.scene.build import make_scene
+    from sootdem_cli.scene.necks import insert_necks, keep_fraction, remove_gaps
+
+    tables = tables or RESTRUCTURE_TABLES
+    r = np.full(len(x), R) if radius is None else radius
+    necks = np.zeros((0, 2), np.int64)
+    if "neck" in tables:
+        x, _ = remove_gaps(x, r, 1e-9)
+        necks = keep_fraction(insert_necks(x, r, 1e-9).necks, 0.8, np.random.default_rng(seed))
+    return make_scene(tables, x, r, necks=necks)
+
+
+def example_aggregate():
+    from sootdem_cli.io.aggregates import read_aggregate
+
+    return read_aggregate(ROOT / "inputs/data/example_aggregate_150.txt", "mackowski", r_part=R).positions
+
+
+def big_aggregate(n, seed=1):
+    """A fractal-like aggregate of n primaries made of copies of the tunable generator's output."""
+    from sootdem_cli.scene.tunable import tunable_aggregate
+
+    base, _, _ = tunable_aggregate(min(n, 1500), 1.78, 1.3, R, rng=np.random.default_rng(seed))
+    if n <= len(base):
+        return base[:n]
+    reps = int(np.ceil(n / len(base)))
+    side = int(np.ceil(reps ** (1 / 3)))
+    span = np.ptp(base, axis=0).max() + 4 * R
+    blocks = [base + span * np.array([i, j, k]) for i in range(side) for j in range(side) for k in range(side)]
+    return np.concatenate(blocks)[:n]
+
+
+def throughput(scene, threads, seconds=2.0):
+    from sootdem_cli.engine.simulation import Simulation
+
+    sim = Simulation(scene, threads=threads)
+    sim.run(50)  # warm up (compiled already)
+    steps = 100
+    while True:
+        t0 = time.perf_counter()
+        sim.run(steps)
+        wall = time.perf_counter() - t0
+        if wall > seconds / 4 or steps > 10_000_000:
+            break
+        steps *= 4
+    return scene.n * steps / wall, sim
+
+
+def compile_times():
+    """Cold and cached start-up: a fresh process runs a 2-particle scene (cold uses an empty cache dir)."""
+    code = ("import time; t=time.perf_counter(); import numpy as np;"
+            "from sootdem_cli.scene.build import make_scene; from sootdem_cli.engine.simulation import Simulation;"
+            "s=Simulation(make_scene({'run':{'dt':5e-14},'contact':{},'neck':{},'vdw':{},"
+            "'coating':{'f_coat_max':1e-11,'f_coat_cutoff':5.6e-8,'f_coat_drop_rate':1.8e8}},"
+            "[[0,0,0],[3e-8,0,0]], necks=np.array([[0,1]]))); s.run(10); print(time.perf_counter()-t)")
+    env = dict(os.environ)
+    import tempfile
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env["NUMBA_CACHE_DIR"] = cache
+        for label in ("cold", "cached"):
+            res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, cwd=ROOT)
+            out[label] = float(res.stdout.strip().splitlines()[-1]) if res.returncode == 0 else float("nan")
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="skip the 1.5e5-primary case and the compile times")
+    args = ap.parse_args()
+    import numba
+
+    print(f"machine: {os.cpu_count()} cores, numba {numba.__version__}, {time.strftime('%Y-%m-%d')}")
+    print("\n# reference restructuring scene: 150 primaries, contact + necks + vdW + coating, dt 5e-14, r_verlet 70 nm")
+    scene = restructure_scene(example_aggregate())
+    for threads, label in ((1, "1 thread"), (2, "2 threads")):
+        rate, sim = throughput(scene, threads)
+        print(f"  {label:<10} {rate / 1e6:7.2f} M particle-steps/s   (C++ reference {REFERENCE[label] / 1e6:.2f} M: "
+              f"x{rate / REFERENCE[label]:.1f})")
+    print("\n# cost of each effect (150-primary scene, 1 thread): time per step with the effect alone")
+    base = {"run": RESTRUCTURE_TABLES["run"]}
+    for name in ("contact", "neck", "vdw", "coating"):
+        tables = {**base, name: RESTRUCTURE_TABLES[name]}
+        rate, _ = throughput(restructure_scene(example_aggregate(), tables=tables), 1, seconds=1.0)
+        print(f"  {name:<8} {150 / rate * 1e6:7.2f} us/step  ({rate / 1e6:6.2f} M particle-steps/s)")
+    rate, _ = throughput(restructure_scene(example_aggregate(), tables=base), 1, seconds=1.0)
+    print(f"  {'none':<8} {150 / rate * 1e6:7.2f} us/step  (integration and loop overhead)")
+    sizes = (1500, 15000) if args.quick else (1500, 15000, 150000)
+    print("\n# generated aggregates, all four effects")
+    rates = {}
+    for n in sizes:
+        scene = restructure_scene(big_aggregate(n))
+        for threads in (1, 2):
+            rate, sim = throughput(scene, threads, seconds=3.0)
+            rates[(n, threads)] = rate
+            print(f"  N = {n:>7}  {threads} thread(s): {rate / 1e6:7.2f} M particle-steps/s, "
+                  f"{sim.state.memory_bytes() / n:7.0f} bytes/particle, "
+                  f"{sim.state.nbr.shape[0] / n:5.1f} list pairs/particle")
+    for threads in (1, 2):
+        print(f"  throughput at {sizes[-1]} vs 1500 ({threads} thread(s)): "
+              f"{rates[(sizes[-1], threads)] / rates[(1500, threads)]:.2f}")
+    if not args.quick:
+        ct = compile_times()
+        print(f"\n# JIT: cold start {ct['cold']:.1f} s, cached start {ct['cached']:.2f} s")
+
+
+if __name__ == "__main__":
+    main()
