@@ -318,7 +318,8 @@ def test_nonfinite_state_stops_with_a_diagnostic():
     neck = {f"k_{m}_bond": 1e7 for m in "ntro"}
     neck.update({f"gamma_{m}_bond": 0.0 for m in "ntro"})
     sim = Simulation(make_scene({"run": {"dt": 5e-13}, "neck": neck}, x, necks=np.array([[0, 1]])))
-    with pytest.raises(RunError, match=r"primary [01] became non-finite at step \d+"):
+    with pytest.raises(RunError, match=r"primary [01] (became non-finite|ran away) at step \d+"):
         sim.run(100000)
-    assert sim.step < 100000
-    assert p.ST_NONFINITE == sim.state.status[0]
+    assert sim.step < 1000
+    assert sim.state.status[0] in (p.ST_NONFINITE, p.ST_RUNAWAY)
+    assert np.all(np.isfinite(sim.state.x))  # stopped while the state could still be written

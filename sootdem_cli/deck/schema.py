@@ -233,6 +233,8 @@ _RUN = _table("run", "time integration, dumps, neighbour lists", [
     _int("run", "threads", 0, "worker threads (0 = automatic)", GE0),
     _str("run", "dt_check", "warn", "what to do when dt is too large for the stiffest spring",
          ("warn", "error", "off")),
+    _real("run", "max_speed", "m/s", 1e4, "a primary faster than this stops the run with a diagnostic "
+          "(0 = no limit)", GE0),
     _str("run", "dashpot", "lagged", "velocity the dashpots act on: the half-step one (the reference's "
          "leapfrog, first order, stable for nu dt < 2) or the one predicted at the end of the step "
          "(second order, stable for nu dt < 1)", ("lagged", "predicted")),

@@ -168,6 +168,7 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
     record_period = IP[p.RECORD_PERIOD]
     box = P[p.BOX_HALF]
     n_chunks = fbuf.shape[0]
+    max_speed2 = P[p.MAX_SPEED] ** 2 if P[p.MAX_SPEED] > 0.0 else np.inf
     status[0] = p.ST_OK
     status[1] = 0
     status[2] = -1
@@ -207,6 +208,7 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
                         neck_alive, sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP, t_new, dt, f, tq,
                         fbuf, tqbuf, chunk_rows, neck_chunks, acc, cnt, ledger, counters, 1.0)
         bad = -1
+        code = p.ST_OK
         for i in range(n):
             if not fixed[i]:
                 for d in range(3):
@@ -221,9 +223,13 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
             total = (x[i, 0] + x[i, 1] + x[i, 2] + v[i, 0] + v[i, 1] + v[i, 2] + w[i, 0] + w[i, 1] + w[i, 2])
             if bad < 0 and not math.isfinite(total):
                 bad = i
+                code = p.ST_NONFINITE
+            elif bad < 0 and v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2] > max_speed2:
+                bad = i
+                code = p.ST_RUNAWAY
         counters[p.C_STEPS] += 1
         if bad >= 0:
-            status[0] = p.ST_NONFINITE
+            status[0] = code
             status[1] = s + 1
             status[2] = bad
             status[3] = step

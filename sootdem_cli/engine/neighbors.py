@@ -16,6 +16,10 @@ BONDED = np.uint8(1)
 TOUCHING = np.uint8(2)
 
 
+# Most cells along one axis: keeps the linear cell key far from int64 overflow whatever the extent.
+MAX_CELLS_PER_AXIS = 1 << 20
+
+
 @njit(cache=True)
 def _cell_setup(x, cell):
     n = x.shape[0]
@@ -32,10 +36,14 @@ def _cell_setup(x, cell):
         hi0 = max(hi0, x[i, 0])
         hi1 = max(hi1, x[i, 1])
         hi2 = max(hi2, x[i, 2])
+    extent = max(hi0 - lo0, hi1 - lo1, hi2 - lo2)
+    if extent / cell > MAX_CELLS_PER_AXIS:
+        # Larger cells stay correct (a cell is never smaller than the list radius), only slower.
+        cell = extent / MAX_CELLS_PER_AXIS
     nx = int((hi0 - lo0) / cell) + 1
     ny = int((hi1 - lo1) / cell) + 1
     nz = int((hi2 - lo2) / cell) + 1
-    return lo0, lo1, lo2, nx, ny, nz
+    return lo0, lo1, lo2, nx, ny, nz, cell
 
 
 @njit(cache=True, inline="always")
@@ -142,8 +150,7 @@ def build(x, radius_list, old_start, old_nbr, old_hist, old_state, neck_ij, neck
     if n == 0:
         return (np.zeros(1, np.int64), np.zeros(0, np.int64), np.zeros((0, 3, 3)), np.zeros(0, np.uint8),
                 np.zeros(n_chunks + 1, np.int64))
-    cell = radius_list
-    lo0, lo1, lo2, nx, ny, nz = _cell_setup(x, cell)
+    lo0, lo1, lo2, nx, ny, nz, cell = _cell_setup(x, radius_list)
     keys = np.empty(n, np.int64)
     for i in range(n):
         ci, cj, ck = _cell_of(x, i, lo0, lo1, lo2, cell)

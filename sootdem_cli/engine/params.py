@@ -52,6 +52,7 @@ BREAK_ENERGY_FACTOR = 84   # 0.5: true elastic energy; 1.0: the reference's k*xi
 SKIN = 85
 LIST_RADIUS = 86     # centre distance below which a pair enters the neighbour list (cutoff + skin)
 TIP_Z0 = 87          # initial apex height
+MAX_SPEED = 88       # a primary faster than this stops the run (runaway, before it becomes NaN)
 N_P = 96
 
 # Integer settings.
@@ -114,3 +115,4 @@ ST_NONFINITE = 1
 ST_STOP_REQUESTED = 2
 ST_RECORD_FULL = 3
 ST_BREAK_LOG_FULL = 4
+ST_RUNAWAY = 5

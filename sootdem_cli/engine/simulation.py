@@ -80,11 +80,11 @@ class Simulation:
         self.wall_time += time.perf_counter() - t0
         done = int(s.status[1])
         self.step += done
-        if s.status[0] == p.ST_NONFINITE:
-            raise RunError(self.nonfinite_message(int(s.status[2]), int(s.status[3])))
+        if s.status[0] in (p.ST_NONFINITE, p.ST_RUNAWAY):
+            raise RunError(self.nonfinite_message(int(s.status[2]), int(s.status[3]), int(s.status[0])))
         return done
 
-    def nonfinite_message(self, i: int, step: int) -> str:
+    def nonfinite_message(self, i: int, step: int, code: int = p.ST_NONFINITE) -> str:
         s = self.state
         fmag = float(np.linalg.norm(s.f[i])) if np.all(np.isfinite(s.f[i])) else float("nan")
         near = ""
@@ -94,9 +94,13 @@ class Simulation:
             d[i] = np.inf
             j = int(np.argmin(d))
             near = f"; its nearest primary is {j} at centre distance {d[j]:.3e} m"
-        return (f"the state of primary {i} became non-finite at step {step} (t = {step * self.scene.dt:.4e} s): "
-                f"force {fmag:.3e} N{near}. The time step is probably too large for the stiffest spring or the "
-                f"start overlaps too much: run `sootdem check` for the safe dt, or reduce run.dt")
+        if code == p.ST_RUNAWAY:
+            what = (f"primary {i} ran away at step {step} (t = {step * self.scene.dt:.4e} s): speed "
+                    f"{np.linalg.norm(s.v[i]):.3e} m/s above run.max_speed = {s.P[p.MAX_SPEED]:.3g} m/s")
+        else:
+            what = f"the state of primary {i} became non-finite at step {step} (t = {step * self.scene.dt:.4e} s)"
+        return (f"{what}: force {fmag:.3e} N{near}. The time step is probably too large for the stiffest spring or "
+                f"the start overlaps too much: run `sootdem check` for the safe dt, or reduce run.dt")
 
     # -- observables -----------------------------------------------------------------------------------
     def energies(self) -> dict:

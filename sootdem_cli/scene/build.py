@@ -102,6 +102,7 @@ def pack_parameters(tables: dict, r_part: float, max_radius: float | None = None
         flags |= p.EFF_TIP
         if P[p.TIP_A] > 0.0:
             flags |= p.TIP_VDW
+    P[p.MAX_SPEED] = float(run.get("max_speed", 1e4) or 0.0)
     skin = run.get("skin")
     P[p.SKIN] = float(skin) if skin is not None else 0.2 * r_part
     P[p.LIST_RADIUS] = list_radius(cutoff if flags & (p.EFF_VDW | p.EFF_COAT_PAIR) else 0.0,
