@@ -60,8 +60,12 @@ def hamaker_energy(d, ri, rj, A, h0, rc):
 
 @njit(cache=True, inline="always")
 def coating_force(d, fmax, dc, rate):
-    """Attractive capillary pair force of the coating: fmax (1 - tanh(rate (d - dc)))/2 (model.md §9.1)."""
-    return 0.5 * fmax * (1.0 - math.tanh(rate * (d - dc)))
+    """Attractive capillary pair force of the coating: fmax (1 - tanh(rate (d - dc)))/2 (model.md §9.1).
+
+    Evaluated as fmax / (1 + exp(2 rate (d - dc))), the same function with one exp instead of a tanh
+    (cheaper, and exact in the tails: exp overflows to inf and the force to 0).
+    """
+    return fmax / (1.0 + math.exp(2.0 * rate * (d - dc)))
 
 
 @njit(cache=True, inline="always")
