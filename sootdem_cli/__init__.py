@@ -23,7 +23,11 @@ def _source_hash() -> str:
     return digest.hexdigest()[:16]
 
 
-def _configure_numba_cache() -> None:
+def _configure_numba_cache()
+# OpenMP threads that spin while waiting ruin throughput as soon as the cores are shared (a sweep, a busy
+# machine: measured 3x slower than one thread); sootdem only goes parallel for large systems, whose steps
+# are long enough that waking sleeping threads costs nothing measurable.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE") -> None:
     if "NUMBA_CACHE_DIR" in os.environ:
         return
     base = Path(os.environ.get("SOOTDEM_CACHE_HOME", Path.home() / ".cache" / "sootdem"))
@@ -31,3 +35,7 @@ def _configure_numba_cache() -> None:
 
 
 _configure_numba_cache()
+# OpenMP threads that spin while waiting ruin throughput as soon as the cores are shared (a sweep, a busy
+# machine: measured 3x slower than one thread); sootdem only goes parallel for large systems, whose steps
+# are long enough that waking sleeping threads costs nothing measurable.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
