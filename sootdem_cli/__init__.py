@@ -23,11 +23,7 @@ def _source_hash() -> str:
     return digest.hexdigest()[:16]
 
 
-def _configure_numba_cache()
-# OpenMP threads that spin while waiting ruin throughput as soon as the cores are shared (a sweep, a busy
-# machine: measured 3x slower than one thread); sootdem only goes parallel for large systems, whose steps
-# are long enough that waking sleeping threads costs nothing measurable.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE") -> None:
+def _configure_numba_cache() -> None:
     if "NUMBA_CACHE_DIR" in os.environ:
         return
     base = Path(os.environ.get("SOOTDEM_CACHE_HOME", Path.home() / ".cache" / "sootdem"))
