@@ -27,6 +27,8 @@ A_TIP_FX = 4
 A_TIP_FY = 5
 A_TIP_FZ = 6
 N_ACC = 8
+# Stands in for the sphere geometry when there is no sphere (a global array: no allocation per step).
+_NO_SPHERE = np.zeros(4)
 
 
 @njit(cache=True)
@@ -102,12 +104,15 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
                 fc += coating_force(d, fmax, dc, rate)
                 n_coat += 1
             if fc != 0.0:
-                f_out[i, 0] -= fc * nx
-                f_out[i, 1] -= fc * ny
-                f_out[i, 2] -= fc * nz
-                f_out[j, 0] += fc * nx
-                f_out[j, 1] += fc * ny
-                f_out[j, 2] += fc * nz
+                fx = fc * nx
+                fy = fc * ny
+                fz = fc * nz
+                f_out[i, 0] -= fx
+                f_out[i, 1] -= fy
+                f_out[i, 2] -= fz
+                f_out[j, 0] += fx
+                f_out[j, 1] += fy
+                f_out[j, 2] += fz
     acc[A_DAMP] += damp
     acc[A_FRIC] += fric
     cnt[p.C_CONTACT] += n_contact
@@ -319,7 +324,7 @@ def forces_serial(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij
     if (flags & p.EFF_NECK) != 0:
         neck_range(0, neck_ij.shape[0], x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P,
                    (flags & p.LAGGED_DASHPOTS) != 0, dt, f, tq, acc[0], cnt[0])
-    sphere = sphere_geometry(x, P, IP, t) if (flags & p.EFF_SPHERE) != 0 else np.zeros(4)
+    sphere = sphere_geometry(x, P, IP, t) if (flags & p.EFF_SPHERE) != 0 else _NO_SPHERE
     unary_range(0, n, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, body_touch, tip_state, sphere, P, IP, dt,
                 f, tq, acc[0], cnt[0])
     if (flags & p.EFF_APPLIED) != 0:
@@ -353,7 +358,7 @@ def forces_parallel(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_
                 st += tqbuf[c, i, d]
             f[i, d] = sf
             tq[i, d] = st
-    sphere = sphere_geometry(x, P, IP, t) if (flags & p.EFF_SPHERE) != 0 else np.zeros(4)
+    sphere = sphere_geometry(x, P, IP, t) if (flags & p.EFF_SPHERE) != 0 else _NO_SPHERE
     if (flags & (p.EFF_SUBSTRATE | p.EFF_TIP | p.EFF_SPHERE)) != 0:
         for c in prange(n_chunks):
             lo = (n * c) // n_chunks

@@ -34,11 +34,12 @@ def shear_mode(hist, slot, m, nx, ny, nz, vx, vy, vz, ux, uy, uz, wx, wy, wz, k,
     sx = hist[slot, m, 0]
     sy = hist[slot, m, 1]
     sz = hist[slot, m, 2]
-    length = math.sqrt(sx * sx + sy * sy + sz * sz)
-    if length > 0.0:
+    length2 = sx * sx + sy * sy + sz * sz
+    if length2 > 0.0:
         proj = sx * nx + sy * ny + sz * nz
         if torsion:
             # A torsion spring lives on the normal: follow the normal and keep its signed length.
+            length = math.sqrt(length2)
             signed = length if proj >= 0.0 else -length
             sx = signed * nx
             sy = signed * ny
@@ -48,9 +49,9 @@ def shear_mode(hist, slot, m, nx, ny, nz, vx, vy, vz, ux, uy, uz, wx, wy, wz, k,
             px = sx - proj * nx
             py = sy - proj * ny
             pz = sz - proj * nz
-            plen = math.sqrt(px * px + py * py + pz * pz)
-            if plen > 0.0:
-                scale = length / plen
+            plen2 = px * px + py * py + pz * pz
+            if plen2 > 0.0:
+                scale = math.sqrt(length2 / plen2)
                 sx = px * scale
                 sy = py * scale
                 sz = pz * scale
@@ -58,7 +59,7 @@ def shear_mode(hist, slot, m, nx, ny, nz, vx, vy, vz, ux, uy, uz, wx, wy, wz, k,
                 sx = 0.0
                 sy = 0.0
                 sz = 0.0
-    e_before = 0.5 * k * (sx * sx + sy * sy + sz * sz)
+    e_before = 0.5 * k * length2
     sx += vx * dt
     sy += vy * dt
     sz += vz * dt

@@ -1,0 +1,63 @@
+"""Throughput of the reference's deposition and AFM example scenes (150 primaries; dt 5e-14, r_verlet 42 nm)
+against the C++ reference's figures on this machine (2 threads: 3.09 M and 1.99 M particle-steps/s).
+
+Run: `.venv/bin/python benchmarks/scenes.py`. Numbers are printed, not asserted.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from engine import R, example_aggregate, throughput  # noqa: E402
+
+REFERENCE_2_THREADS = {"deposition": 3.09e6, "afm": 1.99e6}
+SURFACE = {"A": 1e-19, "h0": 1e-9}
+
+
+def scenes():
+    from sootdem_cli.scene.build import make_scene
+    from sootdem_cli.scene.geometry import substrate_triangles, tip_triangles
+    from sootdem_cli.scene.necks import insert_necks, remove_gaps
+
+    x = example_aggregate()
+    r = np.full(len(x), R)
+    x, _ = remove_gaps(x, r, 1e-9)
+    x = x - x.mean(axis=0)
+    x[:, 2] += 1.1 * R - x[:, 2].min()
+    necks = insert_necks(x, r, 1e-9).necks
+    base = {"run": {"dt": 5e-14, "r_verlet": 42e-9}, "contact": {}, "neck": {}, "vdw": {"A": 1e-19, "h0": 1e-9},
+            "substrate": dict(SURFACE)}
+    v = np.zeros_like(x)
+    v[:, 2] = -1.0
+    yield "deposition", make_scene(base, x, r, v=v, necks=necks, substrate_tris=substrate_triangles(7e-7))
+    top = int(np.argmax(x[:, 2]))
+    apex = x[top] + [0.0, 0.0, 1.5 * R]
+    keep = necks[np.sort(np.random.default_rng(0).permutation(len(necks))[: int(0.98 * len(necks))])]
+    afm = {**base, "tip": {"A": 1e-18, "h0": 1e-9}}
+    scene = make_scene(afm, x, r, necks=keep,
+                       substrate_tris=substrate_triangles(7e-7), tip_tris=tip_triangles(apex, R))
+    from sootdem_cli.engine import params as p
+
+    scene.P[p.TIP_Z0] = apex[2]
+    yield "afm", scene
+
+
+def main():
+    for name, scene in scenes():
+        for threads in (1, 2):
+            rate, sim = throughput(scene, threads, seconds=2.0)
+            ref = REFERENCE_2_THREADS[name]
+            print(f"  {name:<11} {threads} thread(s): {rate / 1e6:6.2f} M particle-steps/s   "
+                  f"(C++ reference, 2 threads: {ref / 1e6:.2f} M: x{rate / ref:.1f}); "
+                  f"effects: {', '.join(scene.active_effects())}")
+
+
+if __name__ == "__main__":
+    main()
