@@ -146,7 +146,9 @@ def test_run_writes_resolved_deck_and_prints_summary(runner, deck, monkeypatch):
     def fake_run_deck(d, outdir, quiet=False, argv=None):
         seen.update(deck=d, outdir=outdir, quiet=quiet, argv=argv)
         assert (outdir / "deck.toml").is_file()
-        return {"n_steps": 10000, "rg_final": 1.5e-7, "necks": {"initial": 10, "final": 8}}
+        return {"mode": "restructure", "status": "completed", "n_particles": 10, "steps_done": 10000,
+                "wall_time_s": 1.0, "particle_steps_per_s": 1e5, "threads": 1, "active_effects": ["contact"],
+                "energy_balance_error": 1e-9, "results": {"rg_final": 1.5e-7, "necks": {"initial": 10, "final": 8}}}
 
     monkeypatch.setattr(sootdem_cli.modes, "run_deck", fake_run_deck)
     result = runner.invoke(main, ["run", str(deck), "--set", "neck.frac_necks=0.5"])
@@ -157,7 +159,8 @@ def test_run_writes_resolved_deck_and_prints_summary(runner, deck, monkeypatch):
     resolved = tomllib.loads((outdir / "deck.toml").read_text())
     assert resolved["neck"]["frac_necks"] == 0.5 and resolved["contact"]["k_n"] == 1e4
     assert resolved["neck"]["energy_convention"] == "true" and "vdw" not in resolved
-    assert "rg_final: 1.5e-07" in result.stdout and "initial: 10" in result.stdout
+    assert "rg_final: 1.5e-07" in result.stdout and "initial = 10" in result.stdout
+    assert "10000 steps" in result.stdout and "effects: contact" in result.stdout
 
     other = deck.parent / "elsewhere" / "run1"
     result = runner.invoke(main, ["run", str(deck), "-o", str(other), "--quiet"])
@@ -190,10 +193,16 @@ def test_run_failures_exit_1_without_traceback(runner, deck, monkeypatch):
 def test_run_dt_check_error_stops_before_running(runner, deck, monkeypatch):
     called = []
     monkeypatch.setattr(sootdem_cli.modes, "run_deck", lambda *a, **k: called.append(1) or {})
-    result = runner.invoke(main, ["run", str(deck), "--set", "run.dt=5e-13", "--set", "run.dt_check=error"])
+    # 0.36 of the neck sliding spring's critical step (nu dt = 1.5): refused with dt_check = "error", a warning otherwise
+    result = runner.invoke(main, ["run", str(deck), "--set", "run.dt=1.2e-13", "--set", "run.dt_check=error"])
     assert result.exit_code == 2 and "run.dt" in result.stderr and not called
-    result = runner.invoke(main, ["run", str(deck), "--set", "run.dt=5e-13"])
+    result = runner.invoke(main, ["run", str(deck), "--set", "run.dt=1.2e-13"])
     assert result.exit_code == 0 and called and "warning: run.dt" in result.stderr
+    # beyond the stability limit: refused whatever the policy, with the safe dt
+    called.clear()
+    result = runner.invoke(main, ["run", str(deck), "--set", "run.dt=5e-13"])
+    assert result.exit_code == 2 and "stability limit" in result.stderr and "use dt <=" in result.stderr
+    assert not called
 
 
 def test_convert(runner, tmp_path):

@@ -16,6 +16,7 @@ from numba import njit, prange
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.kernels.facets import (closest_point_body, spring_surface, surface_hamaker_force)
 from sootdem_cli.engine.kernels.pair import coating_force, hamaker_force, spring_pair
+from sootdem_cli.engine.kernels.shear import release_springs
 from sootdem_cli.engine.neighbors import BONDED, TOUCHING
 
 # Per-chunk accumulator slots.
@@ -86,15 +87,8 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
                     n_contact += 1
                 elif (st & TOUCHING) != 0:
                     # The contact opened: its shear springs relax, their energy is lost as heat.
-                    e = 0.0
-                    for m in range(3):
-                        kk = P[p.CONTACT + p.K_T] if m == 0 else (P[p.CONTACT + p.K_R] if m == 1
-                                                                  else P[p.CONTACT + p.K_O])
-                        e += 0.5 * kk * (hist[s, m, 0] ** 2 + hist[s, m, 1] ** 2 + hist[s, m, 2] ** 2)
-                        hist[s, m, 0] = 0.0
-                        hist[s, m, 1] = 0.0
-                        hist[s, m, 2] = 0.0
-                    fric += e
+                    fric += release_springs(hist, s, P[p.CONTACT + p.K_T], P[p.CONTACT + p.K_R],
+                                            P[p.CONTACT + p.K_O])
                     pstate[s] = st & ~TOUCHING
             fc = 0.0
             if d2 < rc_vdw2:
@@ -184,14 +178,7 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
             fric += frc
             touch[i] = 1
         elif touch[i]:
-            e = 0.0
-            for m in range(3):
-                kk = P[base + p.K_T] if m == 0 else (P[base + p.K_R] if m == 1 else P[base + p.K_O])
-                e += 0.5 * kk * (hist[i, m, 0] ** 2 + hist[i, m, 1] ** 2 + hist[i, m, 2] ** 2)
-                hist[i, m, 0] = 0.0
-                hist[i, m, 1] = 0.0
-                hist[i, m, 2] = 0.0
-            fric += e
+            fric += release_springs(hist, i, P[base + p.K_T], P[base + p.K_R], P[base + p.K_O])
             touch[i] = 0
         fa = 0.0
         if use_vdw:

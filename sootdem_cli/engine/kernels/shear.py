@@ -107,3 +107,14 @@ def spring_energy(hist, slot, k_t, k_r, k_o):
         kk = k_t if m == 0 else (k_r if m == 1 else k_o)
         e += 0.5 * kk * (hist[slot, m, 0] ** 2 + hist[slot, m, 1] ** 2 + hist[slot, m, 2] ** 2)
     return e
+
+
+@njit(cache=True, inline="always")
+def release_springs(hist, slot, k_t, k_r, k_o):
+    """Zero the three history springs of ``slot`` (a contact that opened); return the energy they held."""
+    e = spring_energy(hist, slot, k_t, k_r, k_o)
+    for m in range(3):
+        hist[slot, m, 0] = 0.0
+        hist[slot, m, 1] = 0.0
+        hist[slot, m, 2] = 0.0
+    return e
