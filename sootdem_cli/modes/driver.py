@@ -23,7 +23,7 @@ import h5py
 import numpy as np
 
 from sootdem_cli import __version__
-from sootdem_cli.analysis.morphology import coordination_number, radius_of_gyration
+from sootdem_cli.analysis.morphology import coordination_number, pairs_within_gap, radius_of_gyration
 from sootdem_cli.engine.simulation import Simulation
 from sootdem_cli.errors import DeckError, RunError
 from sootdem_cli.io.aggregates import Aggregate, write_aggregate, write_neck_vtk
@@ -295,8 +295,12 @@ class ModeRun:
                                    neck_data=neck_data, observables=obs, unit=observable_units(obs))
         if self.frames is not None and (self.n_frames % self.vtu_every == 0 or sim.step >= self.n_steps):
             counts = np.bincount(necks.ravel(), minlength=sim.n) if len(necks) else np.zeros(sim.n, np.int64)
+            touching = pairs_within_gap(s.x, s.radius, 0.1 * self.r_part)
+            coordination = (np.bincount(touching.ravel(), minlength=sim.n) if len(touching)
+                            else np.zeros(sim.n, np.int64))
             self.frames.write(sim.step, sim.time, s.x, s.radius, s.v, s.w, ids,
                               point_data={"neck_count": counts.astype(np.float64),
+                                          "coordination": coordination.astype(np.float64),
                                           "fixed": s.fixed.astype(np.float64)},
                               necks=necks, neck_data=neck_data, meshes=self.meshes(sim))
         self.n_frames += 1
