@@ -234,16 +234,17 @@ def test_dt_at_0_9_of_the_critical_step_is_accepted_and_a_necked_pair_stays_boun
 
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
-@pytest.mark.xfail(strict=True, reason="the dt check's critical step is the two-body one, 2/sqrt(c k/m): a primary "
-                   "with two necks has a higher top frequency (sqrt(3/2) x for a row of three), so a dt the check "
-                   "accepts with only a warning blows up within ~25 steps")
-def test_dt_at_0_9_of_the_critical_step_keeps_a_necked_row_of_three_stable(tmp_path):
-    """dt = 0.9 of the critical step the check reports must also be stable for a row of three necked primaries
-    (or the check must report a smaller critical step): accepted, and the run completes with a finite state."""
+def test_dt_at_0_9_of_the_pair_critical_step_is_refused_for_a_necked_row_of_three(tmp_path):
+    """dt = 0.9 of the two-body critical step passes the deck check, but the middle primary of a necked row of
+    three vibrates sqrt(3/2) faster (omega dt = 2.2): the scene check refuses it before any step, naming that
+    primary and a safe dt."""
     deck, _ = pair_at_fraction_of_critical_dt(tmp_path, 0.9, n=3)
     enforce_dt_check(deck)
-    summary = run_deck(deck, tmp_path / "out", quiet=True)
-    assert summary["status"] == "completed"
+    with pytest.raises(DeckError) as err:
+        run_deck(deck, tmp_path / "out", quiet=True)
+    text = str(err.value)
+    assert "stability limit of this aggregate" in text and "primary 1 (2 necks" in text and "use dt <=" in text
+    assert not (tmp_path / "out" / "trajectory.h5").exists()
 
 
 def test_dt_at_1_1_of_the_critical_step_is_refused_before_running(tmp_path):
@@ -406,10 +407,10 @@ def tip_over_primary(v_afm: float, t_reversal: float, sharpness: float):
 
 
 def test_tip_presses_a_primary_into_the_substrate_and_lets_it_go():
-    """The tip squeezes a primary against the substrate until the apex is 0.82 r above it (overlaps ~0.6 r on
-    each side, ~80 uN), then retracts: the primary stays on the axis under it, never moves faster than the
-    tip can drag it, and the ledger (tip work = stored + dissipated + kinetic) balances to 1e-3."""
-    sim = tip_over_primary(20.0, 1.19e-9, 1e11)
+    """The tip squeezes a primary against the substrate until the apex is ~1.36 r above it (overlaps ~0.3 r on
+    each side, tens of uN), then retracts: the primary stays on the axis under it, never moves faster than
+    the tip can drag it, and the ledger (tip work = stored + dissipated + kinetic) balances to 1e-3."""
+    sim = tip_over_primary(20.0, 0.8e-9, 1e11)
     seen = {"apex": np.inf, "force": 0.0}
 
     def on_axis(sim):
@@ -419,15 +420,24 @@ def test_tip_presses_a_primary_into_the_substrate_and_lets_it_go():
         assert abs(s.x[0, 0]) < 1e-3 * R and abs(s.x[0, 1]) < 1e-3 * R
 
     result = watch(sim, 48000, samples=96, each=on_axis)
-    assert seen["apex"] < 0.85 * R and seen["force"] > 5e-5
+    assert seen["apex"] < 1.45 * R and seen["force"] > 2e-5
     assert result.max_speed < 3 * 20.0
     assert result.ledger_error < 1e-3
     assert sim.state.tip_state[p.TS_OFFSET] > 0.0  # the tip came back up
 
 
-@pytest.mark.xfail(strict=True, reason="nothing stops a primary crushed to zero thickness: the tip's apex passes "
-                   "the substrate plane and the primary is shot out at 7.35 km/s (under run.max_speed = 1e4 m/s) "
-                   "in a run that reports 'completed'")
+def test_tip_squeezing_a_primary_by_more_than_half_its_radius_stops_with_a_diagnostic():
+    """The same squeeze driven deeper (apex down to 0.82 r, overlaps ~0.6 r): the contact model has no meaning
+    there, so the run stops in that step, naming primary 0, the step and the fix."""
+    sim = tip_over_primary(20.0, 1.19e-9, 1e11)
+    with pytest.raises(RunError) as err:
+        sim.run(48000)
+    text = str(err.value)
+    assert "primary 0 was pressed into a rigid body" in text and "reduce tip.v_afm" in text
+    assert named_step(text) == sim.step - 1
+    assert np.all(np.isfinite(sim.state.x))
+
+
 def test_tip_driven_through_a_primary_into_the_substrate_stops_or_holds_it(tmp_path):
     """The tip driven down through a primary into the substrate (t_reversal never reached): the run must
     refuse, or stop with a diagnostic naming primary 0 and the step, or keep the primary from flying off."""
@@ -494,9 +504,6 @@ def test_every_neck_breaking_in_one_step_leaves_a_stable_loose_cube():
     assert np.linalg.norm(sim.momentum() - p0) <= 1e-12 * M * sim.n
 
 
-@pytest.mark.xfail(strict=True, reason="a broken neck's force, evaluated before the break, still acts in the first "
-                   "half-kick of the next step: the ledger loses F.dv.dt/2 per neck (-1.3 % of E here, -4.8 % at "
-                   "5e-14 s; a dimer broken in tension at 3e-13 m is off by -5.3 % at 4e-14 s, -2.7 % at 2e-14 s)")
 def test_energy_ledger_balances_when_every_neck_breaks_in_one_step():
     """The same cube without contact forces: the elastic energy of the broken necks goes into
     dissipated_fracture and the ledger (kinetic + stored + dissipated) still balances to 1e-3 after the break
@@ -654,10 +661,6 @@ def test_nan_in_a_bonded_chain_is_caught_in_the_step_it_appears(where):
     assert any(not np.isfinite(np.concatenate([s.x[i], s.v[i], s.w[i]])).all() for i in named_primaries(text))
 
 
-@pytest.mark.xfail(strict=True, reason="the message names only the lowest-index non-finite primary and a 'nearest "
-                   "primary' found after zeroing non-finite coordinates: a NaN put into primary 4 is reported as "
-                   "'primary 3 ... nearest primary is 2' (into 2's spin: '1 ... nearest 0'), so the primary it "
-                   "appeared in goes unnamed")
 @pytest.mark.parametrize("where", ["position", "spin", "neck_history"])
 def test_nan_in_a_bonded_chain_diagnostic_names_the_primaries_it_reached(where):
     """The diagnostic of the same runs names the primaries that went non-finite, so the primary the NaN was
@@ -668,9 +671,6 @@ def test_nan_in_a_bonded_chain_diagnostic_names_the_primaries_it_reached(where):
     assert expected <= named_primaries(str(err.value))
 
 
-@pytest.mark.xfail(strict=True, reason="when every other primary's distance overflows, the 'nearest primary' of the "
-                   "diagnostic is the primary itself: 'primary 0 became non-finite ...; its nearest primary is 0 "
-                   "at centre distance inf m' (argmin over an all-inf distance vector)")
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")
 def test_overflowed_row_diagnostic_never_names_a_primary_as_its_own_neighbour():
     """A necked row of three blowing up (0.9 of the pair's critical step, runaway limit off): the message

@@ -27,7 +27,9 @@ A_TIP_WORK = 3
 A_TIP_FX = 4
 A_TIP_FY = 5
 A_TIP_FZ = 6
-N_ACC = 8
+A_BODY_OVERLAP = 7     # largest overlap of a primary with a rigid body, relative to its radius
+A_BODY_OVERLAP_I = 8   # ... and that primary
+N_ACC = 10
 # Stands in for the sphere geometry when there is no sphere (a global array: no allocation per step).
 _NO_SPHERE = np.zeros(4)
 
@@ -171,6 +173,9 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
         fy = 0.0
         fz = 0.0
         delta = r - dist
+        if delta > acc[A_BODY_OVERLAP] * r:
+            acc[A_BODY_OVERLAP] = delta / r
+            acc[A_BODY_OVERLAP_I] = i
         if delta > 0.0:
             fx, fy, fz, dmp, frc = spring_surface(i, nx, ny, nz, delta, v, w, vp, wp, radius, hist, P, base,
                                                   vfz, lagged, dt, tq)

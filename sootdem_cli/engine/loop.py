@@ -17,8 +17,11 @@ import numpy as np
 from numba import njit
 
 from sootdem_cli.engine import params as p
-from sootdem_cli.engine.forces import (A_DAMP, A_FRIC, A_TIP_FZ, A_TIP_WORK, A_WORK, forces_parallel,
-                                       forces_serial)
+from sootdem_cli.engine.forces import (A_BODY_OVERLAP, A_BODY_OVERLAP_I, A_DAMP, A_FRIC, A_TIP_FZ, A_TIP_WORK,
+                                       A_WORK, forces_parallel, forces_serial)
+
+# A primary pressed into a rigid body (substrate, tip) by more than this fraction of its radius stops the run.
+MAX_BODY_OVERLAP = 0.5
 from sootdem_cli.engine.neighbors import BONDED, TOUCHING, build, find_slot
 
 
@@ -66,7 +69,12 @@ def evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist,
     damping = 0.0
     work = 0.0
     tip_work = 0.0
+    overlap = 0.0
+    overlap_i = -1
     for c in range(acc.shape[0]):
+        if acc[c, A_BODY_OVERLAP] > overlap:
+            overlap = acc[c, A_BODY_OVERLAP]
+            overlap_i = int(acc[c, A_BODY_OVERLAP_I])
         damping += acc[c, A_DAMP]
         ledger[p.L_FRICTION] += acc[c, A_FRIC]
         work += acc[c, A_WORK]
@@ -83,6 +91,7 @@ def evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist,
     ledger[p.L_TIP_POWER] = tip_work
     # The force the primaries exert on the tip: tension (adhesion pulling the tip down) is negative.
     tip_state[p.TS_F_RAW] = -tip_fz
+    return overlap, overlap_i
 
 
 @njit(cache=True)
@@ -204,9 +213,10 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
                                                              neck_ij, neck_alive, n_chunks)
             x_ref[:, :] = x
             counters[p.C_REBUILDS] += 1
-        evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist,
-                        neck_alive, sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP, t_new, dt, f, tq,
-                        fbuf, tqbuf, chunk_rows, neck_chunks, acc, cnt, ledger, counters, 1.0)
+        overlap, overlap_i = evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate,
+                                             neck_ij, neck_hist, neck_alive, sub_tris, tip_tris, body_hist,
+                                             body_touch, tip_state, P, IP, t_new, dt, f, tq, fbuf, tqbuf, chunk_rows,
+                                             neck_chunks, acc, cnt, ledger, counters, 1.0)
         bad = -1
         code = p.ST_OK
         for i in range(n):
@@ -228,6 +238,9 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
                 bad = i
                 code = p.ST_RUNAWAY
         counters[p.C_STEPS] += 1
+        if bad < 0 and overlap > MAX_BODY_OVERLAP:
+            bad = overlap_i
+            code = p.ST_CRUSHED
         if bad >= 0:
             status[0] = code
             status[1] = s + 1
@@ -235,9 +248,24 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
             status[3] = step
             return row_start, nbr, hist, pstate, chunk_rows
         if breaking:
-            counters[p.C_BREAKS] += break_necks(step + 1, x, radius, neck_ij, neck_hist, neck_alive,
-                                                neck_strength, neck_break_step, neck_break_mode, row_start, nbr,
-                                                pstate, hist, P, IP, ledger)
+            n_broken = break_necks(step + 1, x, radius, neck_ij, neck_hist, neck_alive, neck_strength,
+                                   neck_break_step, neck_break_mode, row_start, nbr, pstate, hist, P, IP, ledger)
+            if n_broken > 0:
+                counters[p.C_BREAKS] += n_broken
+                # The forces just computed still hold the broken necks: recompute them (at the full-step
+                # velocity, springs not advanced) so that no broken neck acts in the next half-kick, and
+                # book the powers for the half-kick the new forces get instead of the old ones.
+                old_damp = ledger[p.L_DAMPING_POWER]
+                old_work = ledger[p.L_WORK_POWER]
+                old_tip = ledger[p.L_TIP_POWER]
+                evaluate_forces(use_parallel, x, v, w, v, w, radius, row_start, nbr, hist, pstate, neck_ij,
+                                neck_hist, neck_alive, sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP,
+                                t_new, 0.0, f, tq, fbuf, tqbuf, chunk_rows, neck_chunks, acc, cnt, ledger, counters,
+                                0.0)
+                half = 0.5 * dt
+                ledger[p.L_DAMPING] += half * (ledger[p.L_DAMPING_POWER] - old_damp)
+                ledger[p.L_WORK] += half * (ledger[p.L_WORK_POWER] - old_work)
+                ledger[p.L_TIP_WORK] += half * (ledger[p.L_TIP_POWER] - old_tip)
         if use_tip:
             w_f = P[p.OMEGA_TRANS]
             tip_state[p.TS_F_APP] += tip_state[p.TS_DF_APP] * dt

@@ -80,27 +80,40 @@ class Simulation:
         self.wall_time += time.perf_counter() - t0
         done = int(s.status[1])
         self.step += done
-        if s.status[0] in (p.ST_NONFINITE, p.ST_RUNAWAY):
+        if s.status[0] in (p.ST_NONFINITE, p.ST_RUNAWAY, p.ST_CRUSHED):
             raise RunError(self.nonfinite_message(int(s.status[2]), int(s.status[3]), int(s.status[0])))
         return done
 
     def nonfinite_message(self, i: int, step: int, code: int = p.ST_NONFINITE) -> str:
         s = self.state
-        fmag = float(np.linalg.norm(s.f[i])) if np.all(np.isfinite(s.f[i])) else float("nan")
-        near = ""
-        if s.x.shape[0] > 1:
-            d = np.linalg.norm(np.where(np.isfinite(s.x), s.x, 0.0) - np.where(np.isfinite(s.x[i]), s.x[i], 0.0),
-                               axis=1)
-            d[i] = np.inf
-            j = int(np.argmin(d))
-            near = f"; its nearest primary is {j} at centre distance {d[j]:.3e} m"
-        if code == p.ST_RUNAWAY:
-            what = (f"primary {i} ran away at step {step} (t = {step * self.scene.dt:.4e} s): speed "
-                    f"{np.linalg.norm(s.v[i]):.3e} m/s above run.max_speed = {s.P[p.MAX_SPEED]:.3g} m/s")
+        t = step * self.scene.dt
+        finite = np.isfinite(s.x).all(1) & np.isfinite(s.v).all(1) & np.isfinite(s.w).all(1)
+        bad = np.nonzero(~finite)[0]
+        fix = ("The time step is probably too large for the stiffest spring or the start overlaps too much: run "
+               "`sootdem check` for the safe dt, or reduce run.dt")
+        if code == p.ST_CRUSHED:
+            what = (f"primary {i} was pressed into a rigid body (substrate or tip) by more than half its radius at "
+                    f"step {step} (t = {t:.4e} s)")
+            fix = "The tip is driven too far: reduce tip.v_afm or tip.t_reversal, or start the tip higher"
+        elif code == p.ST_RUNAWAY:
+            what = (f"primary {i} ran away at step {step} (t = {t:.4e} s): speed {np.linalg.norm(s.v[i]):.3e} m/s "
+                    f"above run.max_speed = {s.P[p.MAX_SPEED]:.3g} m/s")
         else:
-            what = f"the state of primary {i} became non-finite at step {step} (t = {step * self.scene.dt:.4e} s)"
-        return (f"{what}: force {fmag:.3e} N{near}. The time step is probably too large for the stiffest spring or "
-                f"the start overlaps too much: run `sootdem check` for the safe dt, or reduce run.dt")
+            listed = ", ".join(str(k) for k in bad[:10]) + (f" and {len(bad) - 10} more" if len(bad) > 10 else "")
+            what = (f"the state of primary {listed if len(bad) else i} became non-finite at step {step} "
+                    f"(t = {t:.4e} s)")
+        near = ""
+        ok = np.nonzero(finite)[0]
+        if finite[i] and len(ok) > 1:
+            with np.errstate(over="ignore", invalid="ignore"):
+                d = np.linalg.norm(s.x[ok] - s.x[i], axis=1)
+            d[ok == i] = np.inf
+            if np.isfinite(d).any():
+                j = int(ok[np.argmin(d)])
+                near = f"; its nearest primary is {j} at centre distance {d.min():.3e} m"
+        with np.errstate(over="ignore", invalid="ignore"):
+            fmag = float(np.linalg.norm(s.f[i]))
+        return f"{what}: force {fmag:.3e} N{near}. {fix}"
 
     # -- observables -----------------------------------------------------------------------------------
     def energies(self) -> dict:

@@ -171,6 +171,10 @@ class ModeRun:
     def run(self, resume: bool = False) -> dict:
         self.outdir.mkdir(parents=True, exist_ok=True)
         scene = self.build_scene()
+        from sootdem_cli.scene.checks import check_time_step
+
+        self.messages.extend(check_time_step(scene, self.deck.get("run", "dt_check", "warn"),
+                                             file=self.deck.source("run", "dt") or self.deck.path))
         threads = int(self.deck.get("run", "threads", 0) or 0)
         self.sim = sim = Simulation(scene, threads=threads)
         self.scene = scene
