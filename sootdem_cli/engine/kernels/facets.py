@@ -140,12 +140,11 @@ def spring_surface(i, nx, ny, nz, delta, v, w, vp, wp, radius, hist, P, base, vf
     """
     r = radius[i]
     arm = r - delta
-    (_, vtx, vty, vtz, vrx, vry, vrz, vox, voy, voz) = _surface_velocities(i, nx, ny, nz, arm, r, v, w, vfz)
+    (v_app, vtx, vty, vtz, vrx, vry, vrz, vox, voy, voz) = _surface_velocities(i, nx, ny, nz, arm, r, v, w, vfz)
     (w_app, wtx, wty, wtz, wrx, wry, wrz, wox, woy, woz) = _surface_velocities(i, nx, ny, nz, arm, r, vp, wp,
                                                                               vfz)
     if lagged:
-        (u_app, utx, uty, utz, urx, ury, urz, uox, uoy, uoz) = _surface_velocities(i, nx, ny, nz, arm, r, v, w,
-                                                                                  vfz)
+        (u_app, utx, uty, utz, urx, ury, urz, uox, uoy, uoz) = (v_app, vtx, vty, vtz, vrx, vry, vrz, vox, voy, voz)
     else:
         (u_app, utx, uty, utz, urx, ury, urz, uox, uoy, uoz) = (w_app, wtx, wty, wtz, wrx, wry, wrz, wox, woy, woz)
     f_n = P[base + p.K_N] * delta + P[base + p.G_N] * u_app

@@ -133,13 +133,12 @@ def spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, slot, P, ba
     a_j = rj - 0.5 * delta
     r_eff = 2.0 * ri * rj / (ri + rj)
     a_roll = r_eff - 0.5 * delta
-    (_, vtx, vty, vtz, vrx, vry, vrz, vox, voy, voz) = relative_velocities(
+    (v_app, vtx, vty, vtz, vrx, vry, vrz, vox, voy, voz) = relative_velocities(
         i, j, nx, ny, nz, a_i, a_j, a_roll, r_eff, v, w)
     (w_app, wtx, wty, wtz, wrx, wry, wrz, wox, woy, woz) = relative_velocities(
         i, j, nx, ny, nz, a_i, a_j, a_roll, r_eff, vp, wp)
     if lagged:
-        (u_app, utx, uty, utz, urx, ury, urz, uox, uoy, uoz) = relative_velocities(
-            i, j, nx, ny, nz, a_i, a_j, a_roll, r_eff, v, w)
+        (u_app, utx, uty, utz, urx, ury, urz, uox, uoy, uoz) = (v_app, vtx, vty, vtz, vrx, vry, vrz, vox, voy, voz)
     else:
         (u_app, utx, uty, utz, urx, ury, urz, uox, uoy, uoz) = (w_app, wtx, wty, wtz, wrx, wry, wrz, wox, woy, woz)
     f_n = P[base + p.K_N] * delta + P[base + p.G_N] * u_app
