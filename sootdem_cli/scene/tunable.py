@@ -15,11 +15,14 @@ Definitions (all consistent with one another)
       Rg^2 = sum_i m_i (|x_i - c|^2 + 3/5 r_i^2) / sum_i m_i         (rg_definition = "spheres")
 
   For equal spheres "centres" is exactly the reference's R_g (model.md §13: centres only, no sphere
-  term), which is what the rest of sootdem reports. "spheres" adds each primary's own gyration radius
-  (the convention of many tunable-aggregation codes, FracVAL's polydisperse Rg included); k0 values
-  quoted from the literature depend on which definition they were fitted with.
+  term), which is what the rest of sootdem reports, so the default generator's k0 means what an analysis
+  of its output will measure. "spheres" adds each primary's own gyration radius, a convention some
+  tunable-aggregation codes use; a k0 quoted from the literature is only comparable under the definition
+  it was fitted with.
 * Fractal law: N = k0 (Rg / a)^Df, with a the geometric mean of the N monomer radii actually drawn (for
-  sigma_g = 1, a = r_mean). A cluster of n monomers therefore has the target Rg_n = a (n / k0)^(1/Df).
+  sigma_g = 1, a = r_mean). A cluster C of n monomers has the target Rg = a_C (n / k0)^(1/Df) with a_C the
+  geometric mean of its own radii, so a cluster that happens to hold large primaries is not asked to be as
+  compact as one of small primaries; the last join holds every primary, so there a_C = a.
 
 The join distance Gamma
 -----------------------
@@ -47,15 +50,27 @@ s = r_i + r_j) without any other overlap. With d1_i = |x_i - c1| and d2_j = |x_j
 distance D from c1 that is in [|d1_i - s|, d1_i + s] (it touches i) and in [|Gamma - d2_j|, Gamma + d2_j]
 (c2 is at Gamma from c1 and at d2_j from x_j); a pair (i, j) is a candidate when the two intervals
 intersect. This test only involves distances, so it is orientation independent. For a random candidate:
-draw D in the intersection, put x_j on the circle of points at s from x_i and D from c1, put c2 on the
+draw D in the intersection (leaning to its outer end, which pushes less of cluster 2 into cluster 1), put x_j on the circle of points at s from x_i and D from c1, put c2 on the
 circle of points at Gamma from c1 and d2_j from x_j, turn a randomly oriented cluster 2 so that its
 monomer j points from c2 to x_j, and spin it about that line. Several such placements are tested at once
 for overlaps (brute force for small clusters, cKDTree for large ones); the first clean one is kept.
-If none is clean another candidate is tried, up to ``max_attempts`` per join; then the whole aggregate is
-regrown with fresh random numbers (``max_restarts`` times) before giving up with a RunError. If no
-candidate can realise Gamma at all (the target asks for more or less extension than the two parts can
-give), Gamma is moved to the nearest value that can be realised; this is counted in the report and, at
-the final join (which sets the aggregate's Rg), triggers a regrowth.
+If none is clean another candidate is tried, up to ``max_attempts`` per join.
+
+Only the last join fixes the aggregate's Rg; earlier ones may miss their target and are corrected later.
+So when no candidate can realise Gamma at all (the target asks for more or less extension than the two
+parts can give) Gamma is moved to the nearest value that can be realised ("clamped"), and when a join
+finds no overlap-free placement at its target within an eighth of its attempts Gamma is enlarged step by
+step towards full extension ("relaxed": more extended placements interpenetrate less). Both are counted in
+the report. The last join is never clamped or relaxed: if it fails, the whole aggregate is regrown with
+fresh random numbers (``max_restarts`` times) before a RunError says so.
+
+Layout: the primaries are split into a power of two of PCA sub-clusters of about ``pca_size``, so every CCA
+level joins halves of equal size.
+
+Envelope (measured, 3 seeds each, default settings): N = 200 and 1000 succeed for Df = 1.5-2.2 with
+k0 = 1.0-1.8 and sigma_g = 1-1.5 except Df = 2.2, k0 = 1.8, sigma_g = 1.5; Df = 2.4 succeeds for
+k0 <= 1.3 and sigma_g <= 1.25. Compact targets (Df >= 2.4 with k0 >= 1.8, or Df >= 2.6) cannot be packed
+by random joins and end in a RunError after a few seconds. N = 1000 at Df = 1.78, k0 = 1.3 takes ~0.3 s.
 """
 
 from __future__ import annotations
@@ -78,6 +93,15 @@ _LAW_TOL = 1e-9
 _CONTACT_GAP_TOL = 1e-6
 # placements tested together per candidate pair
 _N_VARIANTS = 16
+# share of max_attempts spent at the target Gamma, and at each enlarged Gamma, by a relaxed join, and the
+# fractions of the way to full extension those Gammas take
+# D = lo + (hi - lo) U^_D_POWER: leaning towards the outer end of the admissible range puts x_j further
+# from A's centre, so less of B is pushed into A; halves the failures of compact targets (measured:
+# N = 200, Df = 2.4, k0 = 1.3, sigma_g = 1.25 failed 2 of 3 seeds with uniform D, 0 of 3 with 0.5)
+_D_POWER = 0.5
+_RELAX_FIRST = 8
+_RELAX_EACH = 16
+_RELAX_STEPS = (0.03, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0)
 # above this many (placements x monomer pairs) the overlap test goes through a KD-tree
 _BRUTE_LIMIT = 200_000
 
@@ -121,6 +145,13 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    # np.cross spends most of its time validating axes on these tiny arrays
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def _perp_basis(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit vectors completing each unit vector u (M, 3) to an orthonormal basis."""
     helper = np.zeros_like(u)
@@ -128,7 +159,7 @@ def _perp_basis(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     helper[~use_y, 0] = 1.0
     helper[use_y, 1] = 1.0
     e1 = _unit(helper - (helper * u).sum(axis=1, keepdims=True) * u)
-    e2 = np.cross(u, e1)
+    e2 = _cross(u, e1)
     return e1, e2
 
 
@@ -157,7 +188,7 @@ def _skew(k: np.ndarray) -> np.ndarray:
 def _align(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Rotations (M, 3, 3) taking the unit vector p (3,) onto each unit vector q (M, 3)."""
     m = q.shape[0]
-    k = np.cross(np.broadcast_to(p, q.shape), q)
+    k = _cross(np.broadcast_to(p, q.shape), q)
     cos = q @ p
     eye = np.broadcast_to(np.eye(3), (m, 3, 3))
     kx = _skew(k)
@@ -192,13 +223,28 @@ def _overlap_free(a_pos, a_rad, tree_a, p, b_rad, tol) -> np.ndarray:
         return ~np.any(d < allowed[None], axis=(1, 2))
     flat = p.reshape(-1, 3)
     rb = np.tile(b_rad, m)
-    near = tree_a.sparse_distance_matrix(cKDTree(flat), float(a_rad.max() + b_rad.max()),
-                                         output_type="ndarray")
-    ia, ip = near["i"], near["j"]
-    allowed = a_rad[ia] + rb[ip] - tol * np.minimum(a_rad[ia], rb[ip])
-    bad = np.zeros(m, dtype=bool)
-    bad[ip[near["v"] < allowed] // nb] = True
-    return ~bad
+    reach = float(a_rad.max() + b_rad.max())
+    # equal radii: the nearest centre decides; otherwise look at a few and confirm the crowded points
+    equal = a_rad.min() == a_rad.max()
+    k = 1 if equal else min(8, na)
+    dist, idx = tree_a.query(flat, k=k, distance_upper_bound=reach)
+    dist = dist.reshape(len(flat), k)
+    idx = idx.reshape(len(flat), k)
+    found = np.isfinite(dist)
+    ra = a_rad[np.where(found, idx, 0)]
+    allowed = ra + rb[:, None] - tol * np.minimum(ra, rb[:, None])
+    bad_pt = np.any(found & (dist < allowed), axis=1)
+    crowded = np.flatnonzero(found[:, -1] & ~bad_pt) if not equal else np.zeros(0, dtype=np.int64)
+    if crowded.size:
+        lists = tree_a.query_ball_point(flat[crowded], reach)
+        lengths = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
+        near = np.fromiter((i for x in lists for i in x), dtype=np.int64, count=int(lengths.sum()))
+        q = np.repeat(crowded, lengths)
+        dq = np.linalg.norm(a_pos[near] - flat[q], axis=1)
+        rq = a_rad[near]
+        hit = dq < rq + rb[q] - tol * np.minimum(rq, rb[q])
+        bad_pt[q[hit]] = True
+    return ~bad_pt.reshape(m, nb).any(axis=1)
 
 
 def _nearest_feasible_gamma(gamma, d1, d2, s) -> float:
@@ -227,7 +273,7 @@ def _try_place(ca, cb, d1, d2, s, gamma, lo, hi, cand, tree_a, rng, tol):
     sij = float(s[i, j])
 
     # x_j: at sij from x_i and at distance D from A's centre
-    dist = rng.uniform(float(lo[i, j]), float(hi[i, j]), size=nv)
+    dist = float(lo[i, j]) + (float(hi[i, j]) - float(lo[i, j])) * rng.uniform(size=nv) ** _D_POWER
     xi = ca.pos[i]
     if d1[i] > 1e-12:
         u = xi / d1[i]
@@ -239,6 +285,12 @@ def _try_place(ca, cb, d1, d2, s, gamma, lo, hi, cand, tree_a, rng, tol):
     else:
         nrm = _random_units(rng, nv)
     xj = xi + sij * nrm
+
+    if cb.n == 1:
+        # a single primary: its centre is x_j, and |x_j| = D = Gamma by construction
+        placed = xj[:, None, :]
+        ok = np.flatnonzero(_overlap_free(ca.pos, ca.rad, tree_a, placed, cb.rad, tol))
+        return None if ok.size == 0 else (placed[int(ok[0])], i, j)
 
     # B's centre: at Gamma from A's centre and at d2_j from x_j
     dj = np.linalg.norm(xj, axis=1)
@@ -267,6 +319,14 @@ def _try_place(ca, cb, d1, d2, s, gamma, lo, hi, cand, tree_a, rng, tol):
     # pin monomer j exactly on x_j: the contact is then exact and Gamma carries the rounding instead
     placed = xj[:, None, :] + (turned - turned[:, j:j + 1, :])
 
+    if tree_a is not None and cb.n > 64:
+        # overlaps cluster around the new contact: screen every placement with B's primaries nearest to
+        # j first, so that most failing placements are dropped at a fraction of the full test's cost
+        near_j = np.argsort(np.linalg.norm(cb.pos - cb.pos[j], axis=1))[:max(16, cb.n // 8)]
+        keep = np.flatnonzero(_overlap_free(ca.pos, ca.rad, tree_a, placed[:, near_j], cb.rad[near_j], tol))
+        if keep.size == 0:
+            return None
+        placed = placed[keep]
     ok = np.flatnonzero(_overlap_free(ca.pos, ca.rad, tree_a, placed, cb.rad, tol))
     if ok.size == 0:
         return None
@@ -307,10 +367,10 @@ def _join(ca: _Cluster, cb: _Cluster, law: tuple[float, float], spheres: bool, r
     if relax:
         g_max = float((d1[:, None] + s + d2[None, :]).max())
         if g_max > gamma:
-            first = max(1, max_attempts // 2)
-            steps = (0.02, 0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0)
-            each = max(2, (max_attempts - first) // len(steps))
-            schedule = [(gamma, first)] + [(gamma + (g_max - gamma) * f, each) for f in steps]
+            # small clusters that fail a few tries at the target rarely succeed later: move on early
+            first = max(1, max_attempts // _RELAX_FIRST)
+            each = max(2, max_attempts // _RELAX_EACH)
+            schedule = [(gamma, first)] + [(gamma + (g_max - gamma) * f, each) for f in _RELAX_STEPS]
 
     tree_a = cKDTree(ca.pos) if ca.n * cb.n * _N_VARIANTS > _BRUTE_LIMIT else None
     fails = 0
@@ -343,7 +403,9 @@ def _monomer(gid: int, radius: float, spheres: bool) -> _Cluster:
 def _grow(rad: np.ndarray, law, spheres, rng, tol, max_attempts, pca_size, stats) -> tuple[_Cluster, list]:
     """PCA sub-clusters of about pca_size primaries, then pairwise CCA, similar sizes first."""
     n = rad.shape[0]
-    n_sub = max(1, int(round(n / pca_size)))
+    # a power of two of sub-clusters makes every CCA join one of two equal-sized halves, the case the
+    # Gamma formula handles best (a small cluster joined to a large one barely moves the Rg)
+    n_sub = 2 ** max(0, int(round(math.log2(max(n / pca_size, 1.0)))))
     bounds = np.linspace(0, n, n_sub + 1).round().astype(int)
     contacts = []
     clusters = []
@@ -425,7 +487,7 @@ def _chain_limit(n: int, df: float, k0: float, spheres: bool) -> None:
 
 
 def tunable_aggregate(n, df, k0, r_mean, sigma_g=1.0, rng=None, overlap_tol=1e-6, max_attempts=200,
-                      *, max_restarts=5, pca_size=16, rg_definition="centres"):
+                      *, max_restarts=3, pca_size=16, rg_definition="centres"):
     """Grow an aggregate of ``n`` primaries with N = k0 (Rg/a)^Df holding exactly (see the module doc).
 
     Parameters (SI): r_mean is the geometric mean primary radius (m); sigma_g the geometric standard
