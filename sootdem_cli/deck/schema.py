@@ -226,6 +226,9 @@ _RUN = _table("run", "time integration, dumps, neighbour lists", [
          "dump every k steps instead of n_dumps (GUI decks); converted to n_dumps at load", Range(1),
          unit="steps"),
     _int("run", "rng_seed", 0, "seed of the random generator (neck removal, targets, placement)", GE0),
+    _real("run", "perturb", "m", 0.0, "displace each primary's start by this distance in a random direction "
+          "(chaos and noise-floor studies)", GE0, modes=_ALL_BUT_GENERATE),
+    _int("run", "perturb_seed", 0, "seed of the random directions of run.perturb", GE0, modes=_ALL_BUT_GENERATE),
     _real("run", "r_verlet", "m", None, "centre-distance cutoff of all pair forces, as in the reference", GT0),
     _int("run", "neighbor_update_period", None,
          "rebuild the neighbour list every k steps instead of the skin test", Range(1), unit="steps"),

@@ -22,6 +22,11 @@ def load_aggregate(deck) -> Aggregate:
     path = deck.get("aggregate", "path")
     agg = read_aggregate(path, type=deck.get("aggregate", "type"), units=deck.get("aggregate", "units"),
                          r_part=float(deck.get("material", "r_part")))
+    perturb = float(deck.get("run", "perturb", 0.0) or 0.0)
+    if perturb > 0.0:
+        # A tiny random displacement of the start: how `sootdem study` measures the chaotic noise floor.
+        u = np.random.default_rng(int(deck.get("run", "perturb_seed", 0) or 0)).normal(size=agg.positions.shape)
+        agg.positions = agg.positions + perturb * u / np.linalg.norm(u, axis=1, keepdims=True)
     check_start_overlaps(agg.positions, agg.radii, file=path)
     return agg
 
