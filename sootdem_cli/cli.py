@@ -425,11 +425,13 @@ def plot_cmd(outdir: Path, which) -> None:
         click.echo(f"wrote {path}")
 
 
-def _register_ensemble_commands() -> None:
+def _register_commands() -> None:
+    from sootdem_cli.analysis.study_command import study_cmd
     from sootdem_cli.ensemble.commands import collect_cmd, sweep_cmd
 
+    main.add_command(study_cmd)
     main.add_command(sweep_cmd)
     main.add_command(collect_cmd)
 
 
-_register_ensemble_commands()
+_register_commands()
