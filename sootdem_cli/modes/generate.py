@@ -100,7 +100,7 @@ class GenerateRun(ModeRun):
         return summary
 
 
-def run_tunable(deck, outdir):
+def run_tunable(deck, outdir, argv=None):
     from sootdem_cli.scene.tunable import tunable_aggregate
 
     started = time.perf_counter()
@@ -114,10 +114,11 @@ def run_tunable(deck, outdir):
     rg = float(radius_of_gyration(x))
     rep["df_for_k0_1.3"] = float(fractal_dimension(len(x), rg, r_part, 1.3))
     rep["n_clusters"] = 1
-    return write_prepared(deck, outdir, Aggregate(positions=x, radii=r), {"tunable": rep}, started, "generate")
+    return write_prepared(deck, outdir, Aggregate(positions=x, radii=r), {"tunable": rep}, started, "generate",
+                          argv=argv)
 
 
 def run(deck, outdir, quiet=False, argv=None, resume=False):
     if deck.get("generate", "method", "dem") == "tunable":
-        return run_tunable(deck, outdir)
+        return run_tunable(deck, outdir, argv)
     return GenerateRun(deck, outdir, quiet, argv).run(resume=resume)

@@ -30,7 +30,7 @@ def run(deck, outdir, quiet=False, argv=None, resume=False):
     if strengths is not None and len(strengths):
         results["strength_J"] = {"min": float(strengths.min()), "mean": float(strengths.mean()),
                                  "max": float(strengths.max())}
-    summary = write_prepared(deck, outdir, out, results, started, "neck")
+    summary = write_prepared(deck, outdir, out, results, started, "neck", argv=argv)
     if not quiet:
         rep = setup.report
         print(f"necks: {rep.get('necks')} (source: {rep.get('source')}; candidates {rep.get('candidates', '-')}, "
