@@ -67,10 +67,12 @@ fresh random numbers (``max_restarts`` times) before a RunError says so.
 Layout: the primaries are split into a power of two of PCA sub-clusters of about ``pca_size``, so every CCA
 level joins halves of equal size.
 
-Envelope (measured, 3 seeds each, default settings): N = 200 and 1000 succeed for Df = 1.5-2.2 with
-k0 = 1.0-1.8 and sigma_g = 1-1.5 except Df = 2.2, k0 = 1.8, sigma_g = 1.5; Df = 2.4 succeeds for
-k0 <= 1.3 and sigma_g <= 1.25. Compact targets (Df >= 2.4 with k0 >= 1.8, or Df >= 2.6) cannot be packed
-by random joins and end in a RunError after a few seconds. N = 1000 at Df = 1.78, k0 = 1.3 takes ~0.3 s.
+Envelope (measured, 3 seeds each, default settings, N = 200 and 1000): every target with Df = 1.5-2.2,
+k0 = 1.0-1.8, sigma_g = 1-1.5 succeeds except Df = 2.2 with k0 = 1.8 and sigma_g = 1.5. At Df = 2.4,
+N = 200 succeeds for k0 <= 1.3 with sigma_g <= 1.25, N = 1000 only for k0 = 1.0 with sigma_g <= 1.25
+(k0 = 1.3 monodisperse: 2 seeds of 3). More compact targets cannot be packed by random joins of touching
+spheres and end in a RunError once the bounded retries are spent (5-30 s). N = 1000 at Df = 1.78,
+k0 = 1.3 takes about 0.25 s, N = 150 about 0.05 s.
 """
 
 from __future__ import annotations
@@ -93,12 +95,12 @@ _LAW_TOL = 1e-9
 _CONTACT_GAP_TOL = 1e-6
 # placements tested together per candidate pair
 _N_VARIANTS = 16
-# share of max_attempts spent at the target Gamma, and at each enlarged Gamma, by a relaxed join, and the
-# fractions of the way to full extension those Gammas take
 # D = lo + (hi - lo) U^_D_POWER: leaning towards the outer end of the admissible range puts x_j further
-# from A's centre, so less of B is pushed into A; halves the failures of compact targets (measured:
-# N = 200, Df = 2.4, k0 = 1.3, sigma_g = 1.25 failed 2 of 3 seeds with uniform D, 0 of 3 with 0.5)
+# from A's centre, so less of B is pushed into A (measured: N = 200, Df = 2.4, k0 = 1.3, sigma_g = 1.25
+# failed 2 seeds of 3 with uniform D, 0 of 3 with 0.5, and polydisperse runs took half the time)
 _D_POWER = 0.5
+# a relaxed join spends max_attempts / _RELAX_FIRST tries at its target Gamma, then max_attempts /
+# _RELAX_EACH at each enlarged Gamma, these fractions of the way to full extension
 _RELAX_FIRST = 8
 _RELAX_EACH = 16
 _RELAX_STEPS = (0.03, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0)
@@ -467,7 +469,8 @@ def _check_params(n, df, k0, r_mean, sigma_g, overlap_tol, max_attempts, max_res
                        ("pca_size", pca_size)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < (
                 0 if key == "max_restarts" else 1):
-            raise DeckError(f"{key} must be a positive integer, got {value!r}", key=f"generate.{key}")
+            raise DeckError(f"{key} must be an integer >= {0 if key == 'max_restarts' else 1}, got {value!r}",
+                            key=f"generate.{key}")
     if rg_definition not in ("centres", "spheres"):
         raise DeckError(f"rg_definition must be 'centres' or 'spheres', got {rg_definition!r}",
                         key="generate.rg_definition")
@@ -502,8 +505,10 @@ def tunable_aggregate(n, df, k0, r_mean, sigma_g=1.0, rng=None, overlap_tol=1e-6
     (ln(N/k0)/ln(Rg/a)), law_rel_dev ((N - k0 (Rg/a)^Df)/N), law_enforced (False for N <= 2, whose
     shape is fixed), max_rel_overlap (over all pairs, relative to the smaller radius), max_contact_gap
     (over the construction contacts, relative to the smaller radius), contacts ((N-1, 2) int64: the
-    touching pairs the growth created, a spanning tree), n_retries, n_gamma_clamped, n_restarts, sigma_g,
-    r_mean, pca_size.
+    touching pairs the growth created, a spanning tree), n_retries (candidate contacts that had no
+    overlap-free placement, regrowths included), n_gamma_clamped and n_gamma_relaxed (joins of three or
+    more primaries that missed their own target, see the module doc), n_restarts, sigma_g, r_mean,
+    pca_size.
 
     Raises DeckError (key generate.<name>, or material.r_part for r_mean) for bad parameters and
     RunError when no aggregate meeting the target was found within the retry bounds.
@@ -544,9 +549,9 @@ def tunable_aggregate(n, df, k0, r_mean, sigma_g=1.0, rng=None, overlap_tol=1e-6
             if restarts >= max_restarts:
                 raise RunError(
                     f"tunable aggregation failed for N = {n}, df = {df}, k0 = {k0}, sigma_g = {sigma_g} "
-                    f"after {restarts} regrowths: {failure}; targets near df = 1 or 3, extreme k0 or wide "
-                    f"sigma_g are hard to realise with touching, non-overlapping spheres "
-                    f"(try a df/k0 closer to 1.8/1.3, or a larger max_attempts)") from None
+                    f"after {restarts} regrowths: {failure}; compact targets (df >= 2.4, or df = 2.2 with a "
+                    f"large k0 and sigma_g) are beyond what random joins of touching, non-overlapping "
+                    f"spheres can pack (lower df, k0 or sigma_g)") from None
             restarts += 1
             stats.update(clamped=0, relaxed=0, final_how=0)
 
