@@ -72,8 +72,12 @@ def test_paraview_opens_the_frames(run_dir, tmp_path):
     png = tmp_path / "view.png"
     cmd = ["pvpython", str(HERE / "clients" / "paraview_check.py"), str(run_dir / "frames.pvd"), str(png)]
     if shutil.which("xvfb-run"):
-        cmd = ["xvfb-run", "-a", *cmd]
-    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        # A 24-bit screen: ParaView's GLX window needs a true-colour visual (xvfb-run's default is 8 bit).
+        cmd = ["xvfb-run", "-a", "-s", "-screen 0 1024x768x24", *cmd]
+    for _attempt in range(2):  # a virtual X server that fails to come up is retried once
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        if res.returncode == 0:
+            break
     assert res.returncode == 0, res.stderr[-2000:]
     info = json.loads(res.stdout.strip().splitlines()[-1])
     assert info["n_times"] == 5

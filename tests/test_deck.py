@@ -242,7 +242,6 @@ def test_mutually_exclusive_and_dependent_neck_keys(deck_dir):
         ('[neck]\nstrengths = "radius"\nmean_neck_radius = 5e-9\n', "neck.std_neck_radius", "radius"),
         ('[neck]\nstrengths = "energy"\ne_mean = 5e-19\n', "neck.e_stdev", "energy"),
         ("[neck]\ne_mean = 5e-19\ne_stdev = 1e-19\n", "neck.e_mean", "only used"),
-        ('[neck]\nstrengths = "file"\n', "neck.strengths", "necks_path"),
     ]
     for i, (snippet, key, words) in enumerate(cases):
         err = error_of(write(deck_dir, f"n{i}.toml", BASE + snippet))

@@ -287,7 +287,8 @@ def test_random_configurations_conserve_momentum(seed, n):
     from sootdem_cli.scene.necks import insert_necks
 
     necks = insert_necks(x, np.full(n, R), 3e-9, "allow").necks
-    tables = {"run": {"dt": 2e-14, "r_verlet": 70e-9}, "contact": {}, "neck": {}, "vdw": {},
+    # Random starts overlap deeply and fling primaries apart fast: no runaway limit in a momentum test.
+    tables = {"run": {"dt": 2e-14, "r_verlet": 70e-9, "max_speed": 0.0}, "contact": {}, "neck": {}, "vdw": {},
               "coating": {"f_coat_max": 1e-11, "f_coat_cutoff": 56e-9, "f_coat_drop_rate": 1.78e8}}
     sim = Simulation(make_scene(tables, x, v=v, w=w, necks=necks))
     p0 = sim.momentum()

@@ -549,9 +549,8 @@ class _Validator:
                         raise self.error(f"`{key}` is only used with strengths = '{option}' "
                                          f"(strengths is '{mode}')", "neck", key,
                                          f"set neck.strengths = \"{option}\" or remove {key}")
-        if mode == "file" and not has_path:
-            raise self.error("strengths = 'file' reads the strengths of neck.necks_path, which is not set",
-                             "neck", "strengths", "add neck.necks_path")
+        # strengths = "file" without necks_path reads the strengths the aggregate file carries (a state written
+        # by `sootdem neck`); whether it has them is known only once it is read (modes/common.py says so).
         if has_path:
             self.check_file("neck", "necks_path", neck["necks_path"])
 

@@ -43,7 +43,8 @@ class AfmRun(ModeRun):
         apex = x[self.target] + np.array([0.0, 0.0, agg.radii[self.target] + 0.5 * self.r_part])
         n_pts = int(deck.get("tip", "n_force_pts", 10000))
         self.record_period = max(self.n_steps // n_pts, 1)
-        scene = make_scene(deck_tables(deck), x, agg.radii, r_part=self.r_part, rho=self.rho, necks=setup.necks,
+        scene = make_scene(deck_tables(deck), x, agg.radii, r_part=self.r_part, rho=self.rho, fixed=agg.fixed,
+                           necks=setup.necks,
                            neck_strength=setup.strengths,
                            substrate_tris=substrate_triangles(float(deck.get("substrate", "size"))),
                            tip_tris=tip_triangles(apex, self.r_part),

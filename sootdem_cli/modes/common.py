@@ -42,9 +42,9 @@ class NeckSetup:
 def setup_necks(deck, agg: Aggregate, rng: np.random.Generator, *, insert_if_absent: bool = True) -> NeckSetup:
     """Necks of a scene from its [neck] table, in the reference's order of operations (§6.2, §6.4).
 
-    Source: ``necks_path`` if given, else the necks the aggregate file carries (a state written by
-    ``sootdem neck`` or any run), else inserted by d_crit (with or without cycle prevention). Then
-    optional gap removal, then ``frac_necks`` or ``break_n_necks``, then strengths.
+    Optional gap removal first (the paper era's n_overlap_iter). Source: ``necks_path`` if given, else the
+    necks the aggregate file carries (a state written by ``sootdem neck`` or any run), else inserted by
+    d_crit (with or without cycle prevention). Then ``frac_necks`` or ``break_n_necks``, then strengths.
     """
     x = agg.positions.copy()
     r = agg.radii
@@ -53,12 +53,18 @@ def setup_necks(deck, agg: Aggregate, rng: np.random.Generator, *, insert_if_abs
     neck = deck.tables["neck"]
     report: dict = {}
     file_strengths = None
+    if neck.get("remove_gaps"):
+        # As the paper-era reference: close the gaps first, then place the necks on the moved positions.
+        x, gap_report = neck_rules.remove_gaps(x, r, float(neck["d_crit"]))
+        report["gap_removal"] = gap_report
     if neck.get("necks_path"):
         necks, file_strengths = read_neck_vtk(neck["necks_path"], agg.n)
         report["source"] = f"file {neck['necks_path']}"
     elif agg.necks is not None and len(agg.necks):
-        necks = agg.necks
-        file_strengths = agg.neck_strengths
+        # Row-major order, as inserted necks are: frac_necks and the strengths are aligned with it.
+        order = np.lexsort((agg.necks[:, 1], agg.necks[:, 0]))
+        necks = agg.necks[order]
+        file_strengths = None if agg.neck_strengths is None else np.asarray(agg.neck_strengths)[order]
         report["source"] = "aggregate file"
     elif insert_if_absent:
         placement = neck_rules.insert_necks(x, r, float(neck["d_crit"]), neck.get("cycles", "prevent"))
@@ -68,9 +74,6 @@ def setup_necks(deck, agg: Aggregate, rng: np.random.Generator, *, insert_if_abs
     else:
         necks = np.zeros((0, 2), np.int64)
         report["source"] = "none"
-    if neck.get("remove_gaps"):
-        x, gap_report = neck_rules.remove_gaps(x, r, float(neck["d_crit"]))
-        report["gap_removal"] = gap_report
     n_initial = len(necks)
     keep_index = np.arange(n_initial)
     if neck.get("frac_necks") is not None:

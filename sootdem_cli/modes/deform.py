@@ -72,7 +72,8 @@ class DeformRun(ModeRun):
         self.relax_steps = int(round((float(relax) if relax is not None else 0.25 * t_tot) / self.dt))
         ke_rest = deck.get("deform", "ke_rest")
         self.ke_rest = float(ke_rest) if ke_rest is not None else None
-        scene = make_scene(deck_tables(deck), setup.x, agg.radii, r_part=self.r_part, rho=self.rho, necks=setup.necks,
+        scene = make_scene(deck_tables(deck), setup.x, agg.radii, r_part=self.r_part, rho=self.rho, fixed=agg.fixed,
+                           necks=setup.necks,
                            neck_strength=setup.strengths)
         scene.P[p.APPLIED_F] = float(deck.get("deform", "applied_force_magnitude"))
         scene.IP[p.APPLIED_I], scene.IP[p.APPLIED_J] = self.pulled

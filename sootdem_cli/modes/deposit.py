@@ -39,7 +39,8 @@ class DepositRun(ModeRun):
         v[:, 2] = -float(deck.get("deposit", "vz0", 1.0))
         ke_stop = deck.get("deposit", "ke_stop")
         self.ke_stop = float(ke_stop) if ke_stop is not None else None
-        return make_scene(deck_tables(deck), x, agg.radii, r_part=self.r_part, rho=self.rho, v=v, necks=setup.necks,
+        return make_scene(deck_tables(deck), x, agg.radii, r_part=self.r_part, rho=self.rho, v=v, fixed=agg.fixed,
+                          necks=setup.necks,
                           neck_strength=setup.strengths,
                           substrate_tris=substrate_triangles(float(deck.get("substrate", "size"))))
 
