@@ -106,7 +106,7 @@ def main():
     for threads, label in ((1, "1 thread"), (2, "2 threads")):
         rate, sim = throughput(scene, threads)
         print(f"  {label:<10} {rate / 1e6:7.2f} M particle-steps/s   (C++ reference {REFERENCE[label] / 1e6:.2f} M: "
-              f"x{rate / REFERENCE[label]:.1f})")
+              f"x{rate / REFERENCE[label]:.1f}; the engine ran {sim.threads} thread(s))")
     print("\n# cost of each effect (150-primary scene, 1 thread): time per step with the effect alone")
     base = {"run": RESTRUCTURE_TABLES["run"]}
     for name in ("contact", "neck", "vdw", "coating"):
@@ -123,7 +123,7 @@ def main():
         for threads in (1, 2):
             rate, sim = throughput(scene, threads, seconds=3.0)
             rates[(n, threads)] = rate
-            print(f"  N = {n:>7}  {threads} thread(s): {rate / 1e6:7.2f} M particle-steps/s, "
+            print(f"  N = {n:>7}  {threads} thread(s) allowed, {sim.threads} used: {rate / 1e6:7.2f} M particle-steps/s, "
                   f"{sim.state.memory_bytes() / n:7.0f} bytes/particle, "
                   f"{sim.state.nbr.shape[0] / n:5.1f} list pairs/particle")
     for threads in (1, 2):

@@ -54,7 +54,7 @@ def main():
         for threads in (1, 2):
             rate, sim = throughput(scene, threads, seconds=2.0)
             ref = REFERENCE_2_THREADS[name]
-            print(f"  {name:<11} {threads} thread(s): {rate / 1e6:6.2f} M particle-steps/s   "
+            print(f"  {name:<11} {threads} thread(s) allowed, {sim.threads} used: {rate / 1e6:6.2f} M particle-steps/s   "
                   f"(C++ reference, 2 threads: {ref / 1e6:.2f} M: x{rate / ref:.1f}); "
                   f"effects: {', '.join(scene.active_effects())}")
 

@@ -20,12 +20,13 @@ PARALLEL_MIN_PARTICLES = 4000
 
 
 def choose_threads(n: int, requested: int = 0) -> int:
+    """Threads for n primaries: serial below PARALLEL_MIN_PARTICLES (a parallel region per step costs more than
+    it gives there: 150 primaries ran at 0.87 M particle-steps/s on 2 threads against 4.25 M on one), else all
+    available, capped by ``requested`` (run.threads) when it is set."""
     available = numba.config.NUMBA_NUM_THREADS
-    if requested > 0:
-        return min(requested, available)
     if n < PARALLEL_MIN_PARTICLES:
         return 1
-    return available
+    return min(requested, available) if requested > 0 else available
 
 
 class Simulation:
