@@ -89,7 +89,8 @@ class RestructureRun(ModeRun):
         final = morphology(s.x, s.radius, self.gap, sim.alive_necks())
         t90 = None
         drop = rg[0] - rg[-1]
-        if drop > 0:
+        # Below 0.1 % of Rg there is no compaction to time (round-off and rattling would pick a random frame).
+        if drop > 1e-3 * rg[0]:
             reached = np.nonzero(rg <= rg[0] - 0.9 * drop)[0]
             t90 = float(times[reached[0]]) if len(reached) else None
         broken = s.neck_break_step[s.neck_break_step >= 0]
