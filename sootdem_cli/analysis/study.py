@@ -438,7 +438,13 @@ def run_study(deck_path, outdir, *, t_tot: float | None = None, tol: float = 0.0
                 s.runs.append(_run_one(base_path, ov + _seed_overrides(mode, k, seed0),
                                        outdir / "runs" / _slug(index, s.name) / f"seed{k}", obs))
             except (RunError, DeckError) as exc:
-                s.status, s.reason = "failed", str(exc).splitlines()[0]
+                text = str(exc).splitlines()[0]
+                if isinstance(exc, DeckError) and "stability limit" in text:
+                    # The scene-level check (each primary's necks and contacts) refused it before any step.
+                    s.status, s.reason = "refused", text[text.index("run.dt ="):] if "run.dt =" in text else text
+                    say(f"  [{index:2d}] {s.name:<28} refused: {_short(s.reason)}")
+                    return
+                s.status, s.reason = "failed", text
                 s.reason = s.reason.split(". ")[0] if isinstance(exc, RunError) else s.reason
                 say(f"  [{index:2d}] {s.name:<28} failed: {_short(s.reason)}")
                 return
