@@ -49,7 +49,8 @@ def particle_inertia(r_part: float, rho: float) -> float:
 
 
 def n_steps(deck) -> int:
-    return int(math.floor(deck.get("run", "t_tot") / deck.get("run", "dt")))
+    """floor(t_tot / dt), forgiving the last bit of a quotient such as 5e-8 / 5e-14 = 999999.9999999999."""
+    return int(math.floor(deck.get("run", "t_tot") / deck.get("run", "dt") + 1e-9))
 
 
 def stability_report(deck, max_fraction: float = 0.3) -> dict[str, Any]:

@@ -23,6 +23,7 @@ import h5py
 import numpy as np
 
 from sootdem_cli import __version__
+from sootdem_cli.deck.derived import n_steps
 from sootdem_cli.analysis.morphology import coordination_number, pairs_within_gap, radius_of_gyration
 from sootdem_cli.engine.simulation import Simulation
 from sootdem_cli.errors import DeckError, RunError
@@ -120,7 +121,7 @@ class ModeRun:
         self.seed = int(deck.get("run", "rng_seed", 0) or 0)
         self.rng = np.random.default_rng(self.seed)
         self.dt = float(deck.get("run", "dt"))
-        self.n_steps = int(math.floor(float(deck.get("run", "t_tot")) / self.dt + 1e-9))
+        self.n_steps = n_steps(deck)
         n_dumps = int(deck.get("run", "n_dumps", 100) or 100)
         self.dump_period = max(self.n_steps // max(n_dumps, 1), 1)
         self.vtu_every = int(deck.get("output", "frames", 1) or 1)
