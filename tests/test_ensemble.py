@@ -533,3 +533,55 @@ def test_unreachable_scheduler_is_a_deck_error(project):
     sweep = prepare(load_sweep(write_sweep(project, "")), project / "out")
     with pytest.raises(DeckError, match="cannot reach the Dask scheduler"):
         run_sweep(sweep, scheduler="tcp://127.0.0.1:1", runner=FAKE, quiet=True, connect_timeout=2.0)
+
+
+REAL_DECK = """
+mode = "restructure"
+[run]
+dt = 5e-14
+t_tot = 5e-12
+n_dumps = 2
+r_verlet = 70e-9
+[aggregate]
+path = "agg.h5"
+[contact]
+[neck]
+[vdw]
+[output]
+vtu = false
+"""
+
+
+@pytest.mark.physics
+def test_real_runs_identical_on_a_local_pool_and_on_dask(tmp_path):
+    """The real engine behind both executors: a 4-run sweep (frac_necks x seeds) of a tiny restructure deck
+    gives the same final state, run by run, on the process pool and on a Dask LocalCluster on loopback."""
+    import numpy as np
+
+    from sootdem_cli.io.aggregates import Aggregate, write_aggregate
+
+    distributed = pytest.importorskip("distributed")
+    r = 14e-9
+    x = np.array([[2 * r * i, 0.0, 0.0] for i in range(5)] + [[4 * r, 2 * r, 0.0]])
+    write_aggregate(tmp_path / "agg.h5", Aggregate(positions=x, radii=np.full(len(x), r)), type="h5")
+    (tmp_path / "base.toml").write_text(REAL_DECK)
+    sweep = write_sweep(tmp_path, '[sweep]\nmode = "grid"\nn_seeds = 2\n[vary]\n"neck.frac_necks" = [0.5, 1.0]\n')
+    spec = load_sweep(sweep)
+    local = run_sweep(prepare(spec, tmp_path / "local"), jobs=2, quiet=True)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        remote = run_sweep(prepare(spec, tmp_path / "dask"), scheduler=cluster.scheduler_address, quiet=True)
+    for outcome in (local, remote):
+        assert [r["status"] for r in outcome.results] == ["ok"] * 4, outcome.failed
+    import h5py
+
+    for run in ("run_0000", "run_0001", "run_0002", "run_0003"):
+        finals = []
+        for where in ("local", "dask"):
+            with h5py.File(tmp_path / where / "runs" / run / "state_final.h5", "r") as h5:
+                finals.append((h5["positions"][()], h5["necks"][()] if "necks" in h5 else None))
+        np.testing.assert_array_equal(finals[0][0], finals[1][0])
+        np.testing.assert_array_equal(finals[0][1], finals[1][1])
+    necks = [json.loads((tmp_path / "local" / "runs" / rid / "summary.json").read_text())["results"]["necks"]["necks"]
+             for rid in ("run_0000", "run_0002")]
+    assert necks == [2, 5]  # floor(5 x 0.5) and all 5
