@@ -18,3 +18,18 @@ def test_readme_parameter_table_matches_the_schema():
 def test_readme_starts_with_the_two_commands():
     head = README.read_text().split("\n\n")[1]
     assert "make run" in head and "make test" in head
+
+
+def test_readme_example_deck_is_valid(tmp_path):
+    import shutil
+
+    from sootdem_cli.deck.load import load_deck
+
+    text = README.read_text()
+    start = text.index('```toml\nmode = "restructure"') + len("```toml\n")
+    deck = tmp_path / "example.toml"
+    deck.write_text(text[start:text.index("```", start)])
+    (tmp_path / "data").mkdir()
+    shutil.copy(README.parent / "inputs/data/example_aggregate_150.txt", tmp_path / "data")
+    loaded = load_deck(deck)
+    assert loaded.mode == "restructure" and loaded.effects == ["contact", "neck", "vdw", "coating"]
