@@ -324,3 +324,26 @@ def test_nonfinite_state_stops_with_a_diagnostic():
     assert sim.step < 1000
     assert sim.state.status[0] in (p.ST_NONFINITE, p.ST_RUNAWAY)
     assert np.all(np.isfinite(sim.state.x))  # stopped while the state could still be written
+
+
+def test_tabulated_soft_forces_match_the_exact_kernels():
+    """run.soft_table: the vdW + coating force interpolated on a d^2 grid stays within the stated error."""
+    from sootdem_cli.errors import DeckError
+
+    rng = np.random.default_rng(5)
+    x = [np.zeros(3)]
+    while len(x) < 40:
+        c = rng.uniform(-80e-9, 80e-9, 3)
+        if min(np.linalg.norm(np.array(x) - c, axis=1)) > 2.0 * R:
+            x.append(c)
+    x = np.array(x)
+    tables = {"run": {"dt": 5e-14, "r_verlet": 70e-9}, "vdw": {},
+              "coating": {"f_coat_max": 1e-11, "f_coat_cutoff": 56e-9, "f_coat_drop_rate": 1.78571429e8}}
+    exact = Simulation(make_scene(tables, x)).state.f
+    tables["run"]["soft_table"] = 65536
+    scene = make_scene(tables, x)
+    assert scene.has(p.SOFT_TABLE)
+    table = Simulation(scene).state.f
+    assert np.abs(table - exact).max() <= 1e-6 * np.abs(exact).max()
+    with pytest.raises(DeckError, match="equal radii"):
+        make_scene(tables, x, radius=np.linspace(R, 1.1 * R, len(x)))

@@ -238,6 +238,8 @@ _RUN = _table("run", "time integration, dumps, neighbour lists", [
          ("warn", "error", "off")),
     _real("run", "max_speed", "m/s", 1e4, "a primary faster than this stops the run with a diagnostic "
           "(0 = no limit)", GE0),
+    _int("run", "soft_table", 0, "tabulate the van der Waals + coating pair force at this many points of d^2 "
+         "(0 = exact; 65536 gives 9e-7 relative error; equal radii only)", GE0),
     _str("run", "dashpot", "lagged", "velocity the dashpots act on: the half-step one (the reference's "
          "leapfrog, first order, stable for nu dt < 2) or the one predicted at the end of the step "
          "(second order, stable for nu dt < 1)", ("lagged", "predicted")),

@@ -48,6 +48,11 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
     rc_coat2 = P[p.COAT_RC] ** 2 if use_coat else -1.0
     cut2 = max(rc_vdw2, rc_coat2)
     lagged = (flags & p.LAGGED_DASHPOTS) != 0
+    use_table = (flags & p.SOFT_TABLE) != 0
+    t_s0 = P[p.TABLE_S0]
+    t_s1 = P[p.TABLE_S1]
+    t_inv = P[p.TABLE_INV_DS]
+    t_last = int(P[p.TABLE_N]) - 1
     damp = 0.0
     fric = 0.0
     n_contact = 0
@@ -67,6 +72,25 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
             rsum = ri + radius[j]
             st = pstate[s]
             if d2 >= cut2 and d2 >= rsum * rsum and (st & TOUCHING) == 0:
+                continue
+            if use_table and d2 >= t_s0 and (st & TOUCHING) == 0:
+                # Beyond contact and saturation the soft forces are one smooth function of d^2: no sqrt.
+                u = (d2 - t_s0) * t_inv
+                k = min(int(u), t_last - 1)
+                fcd = P[p.N_P + k] + (u - k) * (P[p.N_P + k + 1] - P[p.N_P + k])
+                fx = fcd * dx
+                fy = fcd * dy
+                fz = fcd * dz
+                f_out[i, 0] -= fx
+                f_out[i, 1] -= fy
+                f_out[i, 2] -= fz
+                f_out[j, 0] += fx
+                f_out[j, 1] += fy
+                f_out[j, 2] += fz
+                if d2 < rc_vdw2:
+                    n_vdw += 1
+                if d2 < rc_coat2:
+                    n_coat += 1
                 continue
             d = math.sqrt(d2)
             if d > 0.0:

@@ -53,6 +53,12 @@ SKIN = 85
 LIST_RADIUS = 86     # centre distance below which a pair enters the neighbour list (cutoff + skin)
 TIP_Z0 = 87          # initial apex height
 MAX_SPEED = 88       # a primary faster than this stops the run (runaway, before it becomes NaN)
+# Optional table of the soft pair forces (run.soft_table): F(d)/d at equal steps of d^2 in [S0, S1),
+# stored in P itself after the named slots, from index N_P (so the table travels with the parameters).
+TABLE_N = 89
+TABLE_S0 = 90
+TABLE_S1 = 91
+TABLE_INV_DS = 92
 N_P = 96
 
 # Integer settings.
@@ -81,6 +87,7 @@ SUBSTRATE_VDW = 1 << 12
 TIP_VDW = 1 << 13
 # Dashpots on the half-step velocity (the reference's leapfrog) instead of the predicted end-of-step one.
 LAGGED_DASHPOTS = 1 << 14
+SOFT_TABLE = 1 << 15
 
 EFFECT_NAMES = {
     EFF_CONTACT: "contact", EFF_NECK: "necks", EFF_VDW: "van der Waals", EFF_COAT_PAIR: "coating (pair)",

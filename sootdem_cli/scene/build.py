@@ -129,5 +129,48 @@ def make_scene(tables: dict, x, radius=None, *, r_part: float = 14e-9, rho: floa
         kwargs["substrate_tris"] = substrate_tris
     if tip_tris is not None:
         kwargs["tip_tris"] = tip_tris
+    points = int(tables.get("run", {}).get("soft_table", 0) or 0)
+    if points > 0 and IP[p.FLAGS] & (p.EFF_VDW | p.EFF_COAT_PAIR):
+        P = with_soft_table(P, IP, radius, points)
     return Scene(x=x, radius=radius, rho=rho, P=P, IP=IP, v=v, w=w, fixed=fixed, neck_strength=neck_strength,
                  record_capacity=record_capacity, info=info or {}, **kwargs)
+
+
+def with_soft_table(P, IP, radius, points: int):
+    """P extended by the table of the soft pair force F(d)/d (vdW + coating) on a uniform grid of d^2.
+
+    The table starts where the exact kernels are still needed below it (contact, and the van der Waals
+    saturation gap h0) and ends at the pair cutoff. Linear interpolation in d^2 avoids the square root and
+    both divisions; its largest relative error in the 150-primary example's force law is 8.8e-7 at 65536
+    points and falls as 1/points^2 (measured). Equal radii only: the law depends on the pair's radii.
+    """
+    from sootdem_cli.errors import DeckError
+
+    from sootdem_cli.engine.kernels.pair import coating_force, hamaker_force
+
+    if np.ptp(radius) > 0:
+        raise DeckError("run.soft_table needs primaries of equal radii (the force law depends on both radii)",
+                        key="run.soft_table", fix="set run.soft_table = 0 for polydisperse aggregates")
+    r = float(radius[0])
+    use_vdw = bool(IP[p.FLAGS] & p.EFF_VDW)
+    use_coat = bool(IP[p.FLAGS] & p.EFF_COAT_PAIR)
+    rc = P[p.VDW_RC] if use_vdw else P[p.COAT_RC]
+    d0 = 2.0 * r + (P[p.VDW_H0] if use_vdw else 0.0)
+    s0, s1 = d0 * d0, rc * rc
+    grid = np.linspace(s0, s1, points + 1)
+    table = np.empty(points + 1)
+    for k, s2 in enumerate(grid):
+        d = float(np.sqrt(s2))
+        force = 0.0
+        if use_vdw:
+            force += hamaker_force(d, r, r, P[p.VDW_A], P[p.VDW_H0])
+        if use_coat:
+            force += coating_force(d, P[p.COAT_FMAX], P[p.COAT_CUT], P[p.COAT_RATE])
+        table[k] = force / d
+    P = np.concatenate([P[: p.N_P], table])
+    P[p.TABLE_N] = points + 1
+    P[p.TABLE_S0] = s0
+    P[p.TABLE_S1] = s1
+    P[p.TABLE_INV_DS] = points / (s1 - s0)
+    IP[p.FLAGS] |= p.SOFT_TABLE
+    return P
