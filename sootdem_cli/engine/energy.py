@@ -14,7 +14,7 @@ from numba import njit
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.kernels.facets import closest_point_body, surface_hamaker_energy
 from sootdem_cli.engine.kernels.pair import _coating_antiderivative, coating_energy, hamaker_energy
-from sootdem_cli.engine.kernels.shear import spring_energy
+from sootdem_cli.engine.kernels.shear import mode_energy, spring_energy
 from sootdem_cli.engine.neighbors import BONDED
 
 STORED_NAMES = ("kinetic_translational", "kinetic_rotational", "contact_elastic", "neck_elastic",
@@ -42,6 +42,17 @@ def _body_energy(x, radius, tris, oz, hist, P, base, A, h0, use_vdw, fmax, dc, r
             far = 0.5 * fmax * (dc + math.log(2.0) / rate)
             coat += -(far - _coating_antiderivative(dist, fmax, dc, rate))
     return elastic, vdw, coat
+
+
+@njit(cache=True, inline="always")
+def neck_terms(k, x, radius, neck_ij, neck_hist, P):
+    """Neck k's extension (gap, > 0 in tension) and the elastic energies 1/2 k xi^2 of its four springs."""
+    i = neck_ij[k, 0]
+    j = neck_ij[k, 1]
+    ext = math.sqrt((x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2) - radius[i] \
+        - radius[j]
+    return (ext, 0.5 * P[p.BOND + p.K_N] * ext * ext, mode_energy(neck_hist, k, 0, P[p.BOND + p.K_T]),
+            mode_energy(neck_hist, k, 1, P[p.BOND + p.K_R]), mode_energy(neck_hist, k, 2, P[p.BOND + p.K_O]))
 
 
 @njit(cache=True)
@@ -73,12 +84,8 @@ def stored_energies(x, v, w, radius, mass, inertia, row_start, nbr, hist, pstate
     if (flags & p.EFF_NECK) != 0:
         for k in range(neck_ij.shape[0]):
             if neck_alive[k]:
-                i = neck_ij[k, 0]
-                j = neck_ij[k, 1]
-                d = math.sqrt((x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2)
-                delta = radius[i] + radius[j] - d
-                out[E_NECK] += 0.5 * P[p.BOND + p.K_N] * delta * delta
-                out[E_NECK] += spring_energy(neck_hist, k, P[p.BOND + p.K_T], P[p.BOND + p.K_R], P[p.BOND + p.K_O])
+                _, e_n, e_t, e_r, e_o = neck_terms(k, x, radius, neck_ij, neck_hist, P)
+                out[E_NECK] += e_n + e_t + e_r + e_o
     if (flags & p.EFF_SUBSTRATE) != 0:
         e, u, c = _body_energy(x, radius, sub_tris, 0.0, body_hist[0], P, p.SUBSTRATE, P[p.SUB_A], P[p.SUB_H0],
                                (flags & p.SUBSTRATE_VDW) != 0, P[p.SCOAT_FMAX], P[p.SCOAT_CUT], P[p.SCOAT_RATE],
@@ -106,16 +113,6 @@ def neck_energies(x, radius, neck_ij, neck_hist, neck_alive, P):
     for k in range(K):
         if not neck_alive[k]:
             continue
-        i = neck_ij[k, 0]
-        j = neck_ij[k, 1]
-        d = math.sqrt((x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2)
-        ext = d - radius[i] - radius[j]
-        e = 0.5 * P[p.BOND + p.K_N] * ext * ext
-        if ext > 0.0:
-            out[k, 0] = e
-        else:
-            out[k, 1] = e
-        for m in range(3):
-            kk = P[p.BOND + p.K_T] if m == 0 else (P[p.BOND + p.K_R] if m == 1 else P[p.BOND + p.K_O])
-            out[k, 2 + m] = 0.5 * kk * (neck_hist[k, m, 0] ** 2 + neck_hist[k, m, 1] ** 2 + neck_hist[k, m, 2] ** 2)
+        ext, e_n, out[k, 2], out[k, 3], out[k, 4] = neck_terms(k, x, radius, neck_ij, neck_hist, P)
+        out[k, 0 if ext > 0.0 else 1] = e_n
     return out

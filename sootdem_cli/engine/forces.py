@@ -15,7 +15,7 @@ from numba import njit, prange
 
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.kernels.facets import (closest_point_body, spring_surface, surface_hamaker_force)
-from sootdem_cli.engine.kernels.pair import coating_force, hamaker_force, spring_pair
+from sootdem_cli.engine.kernels.pair import add_pair_force, coating_force, hamaker_force, spring_pair, unit_normal
 from sootdem_cli.engine.kernels.shear import release_springs
 from sootdem_cli.engine.neighbors import BONDED, TOUCHING
 
@@ -78,30 +78,14 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
                 u = (d2 - t_s0) * t_inv
                 k = min(int(u), t_last - 1)
                 fcd = P[p.N_P + k] + (u - k) * (P[p.N_P + k + 1] - P[p.N_P + k])
-                fx = fcd * dx
-                fy = fcd * dy
-                fz = fcd * dz
-                f_out[i, 0] -= fx
-                f_out[i, 1] -= fy
-                f_out[i, 2] -= fz
-                f_out[j, 0] += fx
-                f_out[j, 1] += fy
-                f_out[j, 2] += fz
+                add_pair_force(f_out, i, j, -fcd * dx, -fcd * dy, -fcd * dz)
                 if d2 < rc_vdw2:
                     n_vdw += 1
                 if d2 < rc_coat2:
                     n_coat += 1
                 continue
             d = math.sqrt(d2)
-            if d > 0.0:
-                inv = 1.0 / d
-                nx = dx * inv
-                ny = dy * inv
-                nz = dz * inv
-            else:
-                nx = 0.0
-                ny = 0.0
-                nz = 1.0
+            nx, ny, nz = unit_normal(dx, dy, dz, d)
             if use_contact and (st & BONDED) == 0:
                 delta = rsum - d
                 if delta > 0.0:
@@ -124,15 +108,7 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
                 fc += coating_force(d, fmax, dc, rate)
                 n_coat += 1
             if fc != 0.0:
-                fx = fc * nx
-                fy = fc * ny
-                fz = fc * nz
-                f_out[i, 0] -= fx
-                f_out[i, 1] -= fy
-                f_out[i, 2] -= fz
-                f_out[j, 0] += fx
-                f_out[j, 1] += fy
-                f_out[j, 2] += fz
+                add_pair_force(f_out, i, j, -fc * nx, -fc * ny, -fc * nz)
     acc[A_DAMP] += damp
     acc[A_FRIC] += fric
     cnt[p.C_CONTACT] += n_contact
@@ -155,14 +131,7 @@ def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, 
         dy = x[i, 1] - x[j, 1]
         dz = x[i, 2] - x[j, 2]
         d = math.sqrt(dx * dx + dy * dy + dz * dz)
-        if d > 0.0:
-            nx = dx / d
-            ny = dy / d
-            nz = dz / d
-        else:
-            nx = 0.0
-            ny = 0.0
-            nz = 1.0
+        nx, ny, nz = unit_normal(dx, dy, dz, d)
         dmp, _ = spring_pair(i, j, nx, ny, nz, radius[i] + radius[j] - d, v, w, vp, wp, radius, neck_hist, k, P,
                              p.BOND, True, lagged, dt, f_out, tq_out)
         damp += dmp
@@ -185,14 +154,7 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
     for i in range(lo, hi):
         qx, qy, qz, dist = closest_point_body(x[i, 0], x[i, 1], x[i, 2], tris, 0.0, 0.0, oz)
         r = radius[i]
-        if dist > 0.0:
-            nx = (x[i, 0] - qx) / dist
-            ny = (x[i, 1] - qy) / dist
-            nz = (x[i, 2] - qz) / dist
-        else:
-            nx = 0.0
-            ny = 0.0
-            nz = 1.0
+        nx, ny, nz = unit_normal(x[i, 0] - qx, x[i, 1] - qy, x[i, 2] - qz, dist)
         fx = 0.0
         fy = 0.0
         fz = 0.0

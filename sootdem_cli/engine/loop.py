@@ -22,13 +22,9 @@ from sootdem_cli.engine.forces import (A_BODY_OVERLAP, A_BODY_OVERLAP_I, A_DAMP,
 
 # A primary pressed into a rigid body (substrate, tip) by more than this fraction of its radius stops the run.
 MAX_BODY_OVERLAP = 0.5
+from sootdem_cli.engine.energy import neck_terms
+from sootdem_cli.engine.kernels.pair import log_cosh
 from sootdem_cli.engine.neighbors import BONDED, TOUCHING, build, find_slot
-
-
-@njit(cache=True, inline="always")
-def _log_cosh(x):
-    ax = abs(x)
-    return ax + math.log1p(math.exp(-2.0 * ax)) - math.log(2.0)
 
 
 @njit(cache=True)
@@ -37,7 +33,7 @@ def tip_offset(P, t):
     v = P[p.V_AFM]
     s = P[p.SHARPNESS]
     tr = P[p.T_REV]
-    return (v / s) * (_log_cosh(s * (t - tr)) - _log_cosh(-s * tr))
+    return (v / s) * (log_cosh(s * (t - tr)) - log_cosh(-s * tr))
 
 
 @njit(cache=True)
@@ -95,34 +91,25 @@ def evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist,
 
 
 @njit(cache=True)
-def neck_strain(i, j, k, x, radius, neck_hist, P, factor):
-    """Breaking measures of neck k: (normal tensile, tangential, rolling, torsional) = factor * k xi^2."""
-    dx = x[i, 0] - x[j, 0]
-    dy = x[i, 1] - x[j, 1]
-    dz = x[i, 2] - x[j, 2]
-    ext = math.sqrt(dx * dx + dy * dy + dz * dz) - radius[i] - radius[j]
-    e_n = factor * P[p.BOND + p.K_N] * ext * ext if ext > 0.0 else 0.0
-    e_t = factor * P[p.BOND + p.K_T] * (neck_hist[k, 0, 0] ** 2 + neck_hist[k, 0, 1] ** 2 + neck_hist[k, 0, 2] ** 2)
-    e_r = factor * P[p.BOND + p.K_R] * (neck_hist[k, 1, 0] ** 2 + neck_hist[k, 1, 1] ** 2 + neck_hist[k, 1, 2] ** 2)
-    e_o = factor * P[p.BOND + p.K_O] * (neck_hist[k, 2, 0] ** 2 + neck_hist[k, 2, 1] ** 2 + neck_hist[k, 2, 2] ** 2)
-    return e_n, e_t, e_r, e_o, ext
-
-
-@njit(cache=True)
 def break_necks(step, x, radius, neck_ij, neck_hist, neck_alive, neck_strength, neck_break_step, neck_break_mode,
                 row_start, nbr, pstate, hist, P, IP, ledger):
     """Break the necks whose strain exceeds their threshold; the pair becomes an ordinary contact pair."""
     flags = IP[p.FLAGS]
     by_psi = (flags & p.BREAK_PSI) != 0
     by_strength = (flags & p.BREAK_STRENGTH) != 0
-    factor = P[p.BREAK_ENERGY_FACTOR]
+    # The criteria compare factor * k xi^2: the true energy (factor 1/2) or the reference's measure (factor 1).
+    scale = 2.0 * P[p.BREAK_ENERGY_FACTOR]
     n_broken = 0
     for k in range(neck_ij.shape[0]):
         if not neck_alive[k]:
             continue
         i = neck_ij[k, 0]
         j = neck_ij[k, 1]
-        e_n, e_t, e_r, e_o, ext = neck_strain(i, j, k, x, radius, neck_hist, P, factor)
+        ext, true_n, true_t, true_r, true_o = neck_terms(k, x, radius, neck_ij, neck_hist, P)
+        e_n = scale * true_n if ext > 0.0 else 0.0
+        e_t = scale * true_t
+        e_r = scale * true_r
+        e_o = scale * true_o
         mode = 0
         if by_psi:
             if e_n > P[p.PSI_N]:
@@ -138,8 +125,7 @@ def break_necks(step, x, radius, neck_ij, neck_hist, neck_alive, neck_strength, 
         if mode == 0:
             continue
         # The stored elastic energy of a broken neck is the fracture energy.
-        half = 0.5 / factor
-        ledger[p.L_FRACTURE] += half * (e_t + e_r + e_o) + 0.5 * P[p.BOND + p.K_N] * ext * ext
+        ledger[p.L_FRACTURE] += true_n + true_t + true_r + true_o
         neck_alive[k] = 0
         neck_break_step[k] = step
         neck_break_mode[k] = mode

@@ -62,6 +62,19 @@ OBSERVABLE_UNITS: dict[str, str] = {
     "substrate_force": "N",
     "applied_force": "N",
     "max_overlap": "m",
+    # the energy ledger and the morphology the run driver records at every dump (docs/outputs.md)
+    **{name: "J" for name in (
+        "kinetic", "kinetic_translational", "kinetic_rotational", "potential", "contact_elastic", "neck_elastic",
+        "vdw_potential", "coating_potential", "substrate_elastic", "substrate_vdw_potential", "tip_elastic",
+        "tip_vdw_potential", "substrate_coating_potential", "dissipated", "dissipated_damping",
+        "dissipated_friction", "dissipated_fracture", "work", "work_external", "work_tip", "energy_total")},
+    "energy_balance_error": "",
+    **{f"convexity_{kind}": "" for kind in ("3d", "2d_xy", "2d_xz", "2d_yz", "2d_mean")},
+    "n_clusters": "",
+    "tip_force_raw": "N",
+    "tip_z_curve": "m",
+    "tip_force_curve": "N",
+    "tip_force_raw_curve": "N",
 }
 NECK_DATA_UNITS: dict[str, str] = {
     "strength": "J",

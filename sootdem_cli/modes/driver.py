@@ -33,14 +33,6 @@ from sootdem_cli.io.h5md import TrajectoryWriter
 from sootdem_cli.io.vtu import FrameSeries
 
 CHECKPOINT = "checkpoint.h5"
-# SI units of the observables the driver and the modes record (energies are all J).
-UNITS = {"energy_balance_error": "", "radius_of_gyration": "m", "coordination_number": "", "neck_count": "",
-         "convexity_3d": "", "convexity_2d_xy": "", "convexity_2d_xz": "", "convexity_2d_yz": "",
-         "convexity_2d_mean": "", "n_clusters": "", "tip_z": "m", "tip_force": "N", "tip_force_raw": "N"}
-
-
-def observable_units(names) -> dict:
-    return {name: UNITS.get(name, "J") for name in names}
 # Longest stretch of compiled stepping between two looks at Ctrl-C and the progress bar.
 CHUNK_WALL_SECONDS = 0.5
 
@@ -297,7 +289,7 @@ class ModeRun:
         ids = np.arange(sim.n)
         if self.traj is not None:
             self.traj.append_frame(sim.step, sim.time, s.x, s.v, s.w, s.radius, ids, necks=necks,
-                                   neck_data=neck_data, observables=obs, unit=observable_units(obs))
+                                   neck_data=neck_data, observables=obs)
         if self.frames is not None and (self.n_frames % self.vtu_every == 0 or sim.step >= self.n_steps):
             counts = np.bincount(necks.ravel(), minlength=sim.n) if len(necks) else np.zeros(sim.n, np.int64)
             touching = pairs_within_gap(s.x, s.radius, 0.1 * self.r_part)

@@ -4,20 +4,21 @@ from __future__ import annotations
 
 import numpy as np
 
+from sootdem_cli.deck.schema import TABLES
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.neighbors import list_radius
 from sootdem_cli.scene.scene import Scene, new_parameter_vectors
 
-CONTACT_DEFAULTS = {"k_n": 1e4, "gamma_n": 5e-9, "k_t": 1e4, "gamma_t": 1e-9, "mu_t": 1.0, "phi_t": 1.0,
-                    "k_r": 1e4, "gamma_r": 2.5e-10, "mu_r": 0.1, "phi_r": 1.0, "k_o": 1e4, "gamma_o": 2.5e-10,
-                    "mu_o": 0.1, "phi_o": 1.0}
-BOND_DEFAULTS = {"k_n_bond": 1e5, "gamma_n_bond": 1.25e-7, "k_t_bond": 1e5, "gamma_t_bond": 2.5e-8,
-                 "k_r_bond": 1e5, "gamma_r_bond": 6.25e-9, "k_o_bond": 1e5, "gamma_o_bond": 6.25e-9}
+
+def _value(tables: dict, table: str, key: str):
+    """The table's value, or the schema's default: decks arrive complete, tests and benchmarks need not."""
+    value = (tables.get(table) or {}).get(key)
+    return TABLES[table].params[key].default if value is None else value
 
 
-def _fill_friction(P, base, table):
+def _fill_friction(P, base, tables, name):
     for k, key in enumerate(p.FRICTION_KEYS):
-        P[base + k] = float(table.get(key, CONTACT_DEFAULTS[key]))
+        P[base + k] = float(_value(tables, name, key))
 
 
 def pair_cutoff(tables: dict, r_part: float) -> float:
@@ -42,13 +43,13 @@ def pack_parameters(tables: dict, r_part: float, max_radius: float | None = None
     P[p.DT] = float(run["dt"])
     cutoff = pair_cutoff(tables, r_part)
     if tables.get("contact") is not None:
-        _fill_friction(P, p.CONTACT, tables["contact"])
+        _fill_friction(P, p.CONTACT, tables, "contact")
         flags |= p.EFF_CONTACT
     neck = tables.get("neck")
     if neck is not None:
         for k, key in enumerate(p.FRICTION_KEYS):
-            bond_key = key + "_bond"
-            P[p.BOND + k] = float(neck.get(bond_key, BOND_DEFAULTS.get(bond_key, 0.0)))
+            if key + "_bond" in TABLES["neck"].params:  # necks have no Coulomb limit: no mu or phi
+                P[p.BOND + k] = float(_value(tables, "neck", key + "_bond"))
         flags |= p.EFF_NECK
         P[p.BREAK_ENERGY_FACTOR] = 1.0 if neck.get("energy_convention") == "reference" else 0.5
         if any(neck.get(k) is not None for k in ("psi_n", "psi_t", "psi_r", "psi_o")):
@@ -59,8 +60,8 @@ def pack_parameters(tables: dict, r_part: float, max_radius: float | None = None
             flags |= p.BREAK_STRENGTH
     vdw = tables.get("vdw")
     if vdw is not None:
-        P[p.VDW_A] = float(vdw.get("A", 1e-19))
-        P[p.VDW_H0] = float(vdw.get("h0", 1e-9))
+        P[p.VDW_A] = float(_value(tables, "vdw", "A"))
+        P[p.VDW_H0] = float(_value(tables, "vdw", "h0"))
         P[p.VDW_RC] = cutoff
         if P[p.VDW_A] > 0.0:
             flags |= p.EFF_VDW
@@ -84,25 +85,25 @@ def pack_parameters(tables: dict, r_part: float, max_radius: float | None = None
             flags |= p.EFF_SURF_COAT
     sub = tables.get("substrate")
     if sub is not None:
-        _fill_friction(P, p.SUBSTRATE, sub)
-        P[p.SUB_A] = float(sub.get("A", 1e-19))
-        P[p.SUB_H0] = float(sub.get("h0", 1e-9))
+        _fill_friction(P, p.SUBSTRATE, tables, "substrate")
+        P[p.SUB_A] = float(_value(tables, "substrate", "A"))
+        P[p.SUB_H0] = float(_value(tables, "substrate", "h0"))
         flags |= p.EFF_SUBSTRATE
         if P[p.SUB_A] > 0.0:
             flags |= p.SUBSTRATE_VDW
     tip = tables.get("tip")
     if tip is not None:
-        _fill_friction(P, p.TIP, tip)
-        P[p.TIP_A] = float(tip.get("A", 1e-18))
-        P[p.TIP_H0] = float(tip.get("h0", 1e-9))
-        P[p.V_AFM] = float(tip.get("v_afm", 1.5))
-        P[p.T_REV] = float(tip.get("t_reversal", 1.08e-8))
-        P[p.OMEGA_TRANS] = float(tip.get("omega_trans", 4.39822972e8))
-        P[p.SHARPNESS] = float(tip.get("reversal_sharpness", 1e8))
+        _fill_friction(P, p.TIP, tables, "tip")
+        P[p.TIP_A] = float(_value(tables, "tip", "A"))
+        P[p.TIP_H0] = float(_value(tables, "tip", "h0"))
+        P[p.V_AFM] = float(_value(tables, "tip", "v_afm"))
+        P[p.T_REV] = float(_value(tables, "tip", "t_reversal"))
+        P[p.OMEGA_TRANS] = float(_value(tables, "tip", "omega_trans"))
+        P[p.SHARPNESS] = float(_value(tables, "tip", "reversal_sharpness"))
         flags |= p.EFF_TIP
         if P[p.TIP_A] > 0.0:
             flags |= p.TIP_VDW
-    P[p.MAX_SPEED] = float(run.get("max_speed", 1e4) or 0.0)
+    P[p.MAX_SPEED] = float(_value(tables, "run", "max_speed") or 0.0)
     skin = run.get("skin")
     P[p.SKIN] = float(skin) if skin is not None else 0.2 * r_part
     P[p.LIST_RADIUS] = list_radius(cutoff if flags & (p.EFF_VDW | p.EFF_COAT_PAIR) else 0.0,

@@ -16,6 +16,26 @@ from sootdem_cli.engine import params as p
 
 
 @njit(cache=True, inline="always")
+def unit_normal(dx, dy, dz, d):
+    """(dx, dy, dz) / d; +z for coincident centres, where no direction exists (the scene refuses such starts)."""
+    if d > 0.0:
+        inv = 1.0 / d
+        return dx * inv, dy * inv, dz * inv
+    return 0.0, 0.0, 1.0
+
+
+@njit(cache=True, inline="always")
+def add_pair_force(f_out, i, j, fx, fy, fz):
+    """Force (fx, fy, fz) on i and its reaction on j (Newton's third law by construction)."""
+    f_out[i, 0] += fx
+    f_out[i, 1] += fy
+    f_out[i, 2] += fz
+    f_out[j, 0] -= fx
+    f_out[j, 1] -= fy
+    f_out[j, 2] -= fz
+
+
+@njit(cache=True, inline="always")
 def hamaker_force(d, ri, rj, A, h0):
     """Magnitude of the attractive sphere-sphere Hamaker force at centre distance d (model.md §7.1).
 
@@ -69,14 +89,15 @@ def coating_force(d, fmax, dc, rate):
 
 
 @njit(cache=True, inline="always")
-def _log_cosh(x):
+def log_cosh(x):
+    """ln cosh(x) without overflow for large |x|."""
     ax = abs(x)
     return ax + math.log1p(math.exp(-2.0 * ax)) - math.log(2.0)
 
 
 @njit(cache=True, inline="always")
 def _coating_antiderivative(u, fmax, dc, rate):
-    return 0.5 * fmax * (u - _log_cosh(rate * (u - dc)) / rate)
+    return 0.5 * fmax * (u - log_cosh(rate * (u - dc)) / rate)
 
 
 @njit(cache=True)
@@ -155,15 +176,7 @@ def spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, slot, P, ba
                                           P[base + p.K_O], P[base + p.G_O], P[base + p.MU_O], P[base + p.PHI_O],
                                           f_n, dt, True, limited)
 
-    fx = f_n * nx + ftx
-    fy = f_n * ny + fty
-    fz = f_n * nz + ftz
-    f_out[i, 0] += fx
-    f_out[i, 1] += fy
-    f_out[i, 2] += fz
-    f_out[j, 0] -= fx
-    f_out[j, 1] -= fy
-    f_out[j, 2] -= fz
+    add_pair_force(f_out, i, j, f_n * nx + ftx, f_n * ny + fty, f_n * nz + ftz)
     # sliding torque -a n x f_t on both; rolling a_roll n x f_r and torsion r_eff f_o, opposite on j
     sx = ny * ftz - nz * fty
     sy = nz * ftx - nx * ftz

@@ -100,13 +100,15 @@ def shear_mode(hist, slot, m, nx, ny, nz, vx, vy, vz, ux, uy, uz, wx, wy, wz, k,
 
 
 @njit(cache=True, inline="always")
+def mode_energy(hist, slot, m, k):
+    """Elastic energy 1/2 k |xi|^2 of history spring m of ``slot``."""
+    return 0.5 * k * (hist[slot, m, 0] ** 2 + hist[slot, m, 1] ** 2 + hist[slot, m, 2] ** 2)
+
+
+@njit(cache=True, inline="always")
 def spring_energy(hist, slot, k_t, k_r, k_o):
     """Elastic energy 1/2 k |xi|^2 summed over the three history springs of ``slot``."""
-    e = 0.0
-    for m in range(3):
-        kk = k_t if m == 0 else (k_r if m == 1 else k_o)
-        e += 0.5 * kk * (hist[slot, m, 0] ** 2 + hist[slot, m, 1] ** 2 + hist[slot, m, 2] ** 2)
-    return e
+    return mode_energy(hist, slot, 0, k_t) + mode_energy(hist, slot, 1, k_r) + mode_energy(hist, slot, 2, k_o)
 
 
 @njit(cache=True, inline="always")
