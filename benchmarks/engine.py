@@ -20,6 +20,7 @@ sys.path.insert(0, str(ROOT))
 
 R = 14e-9
 REFERENCE = {"1 thread": 1.55e6, "2 threads": 2.65e6}   # C++ reference, restructuring scene, this machine
+TARGET = 10 * REFERENCE["2 threads"]                     # issue 9
 RESTRUCTURE_TABLES = {
     "run": {"dt": 5e-14, "r_verlet": 70e-9, "neighbor_update_period": None},
     "contact": {}, "neck": {}, "vdw": {"A": 1e-19, "h0": 1e-9},
@@ -94,19 +95,38 @@ def compile_times():
     return out
 
 
+def options_tables(soft_interval=1, soft_table=0):
+    run = {**RESTRUCTURE_TABLES["run"], "soft_interval": soft_interval, "soft_table": soft_table}
+    return {**RESTRUCTURE_TABLES, "run": run}
+
+
+def peak_rss_bytes() -> int:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true", help="skip the 1.5e5-primary case and the compile times")
+    ap.add_argument("--quick", action="store_true", help="only 10^3 and 10^4 primaries, no compile times")
+    ap.add_argument("--no-million", action="store_true", help="skip the 10^6-primary case (about 3 minutes)")
     args = ap.parse_args()
     import numba
 
     print(f"machine: {os.cpu_count()} cores, numba {numba.__version__}, {time.strftime('%Y-%m-%d')}")
     print("\n# reference restructuring scene: 150 primaries, contact + necks + vdW + coating, dt 5e-14, r_verlet 70 nm")
+    print(f"  target: >= {TARGET / 1e6:.1f} M particle-steps/s on 2 cores (10x the C++ reference's "
+          f"{REFERENCE['2 threads'] / 1e6:.2f} M on 2 threads)")
     scene = restructure_scene(example_aggregate())
     for threads, label in ((1, "1 thread"), (2, "2 threads")):
         rate, sim = throughput(scene, threads)
-        print(f"  {label:<10} {rate / 1e6:7.2f} M particle-steps/s   (C++ reference {REFERENCE[label] / 1e6:.2f} M: "
-              f"x{rate / REFERENCE[label]:.1f}; the engine ran {sim.threads} thread(s))")
+        print(f"  exact, {label:<10} {rate / 1e6:7.2f} M particle-steps/s   (C++ reference {REFERENCE[label] / 1e6:.2f} M: "
+              f"x{rate / REFERENCE[label]:.1f}; the engine ran {sim.threads} thread(s)); {rate / TARGET:.2f} of the target")
+    print("  opt-in approximations (same physics, error measured by `sootdem study`; 2 threads allowed):")
+    for k, table in ((1, 65536), (5, 0), (10, 0), (5, 65536), (10, 65536)):
+        rate, sim = throughput(restructure_scene(example_aggregate(), tables=options_tables(k, table)), 2)
+        print(f"    run.soft_interval = {k:<3} run.soft_table = {table:<6} {rate / 1e6:7.2f} M particle-steps/s  "
+              f"(x{rate / REFERENCE['2 threads']:.1f} the reference; {rate / TARGET:.2f} of the target)")
     print("\n# cost of each effect (150-primary scene, 1 thread): time per step with the effect alone")
     base = {"run": RESTRUCTURE_TABLES["run"]}
     for name in ("contact", "neck", "vdw", "coating"):
@@ -115,23 +135,34 @@ def main():
         print(f"  {name:<8} {150 / rate * 1e6:7.2f} us/step  ({rate / 1e6:6.2f} M particle-steps/s)")
     rate, _ = throughput(restructure_scene(example_aggregate(), tables=base), 1, seconds=1.0)
     print(f"  {'none':<8} {150 / rate * 1e6:7.2f} us/step  (integration and loop overhead)")
-    sizes = (1500, 15000) if args.quick else (1500, 15000, 150000)
-    print("\n# generated aggregates, all four effects")
+    sizes = [1000, 10_000]
+    if not args.quick:
+        sizes.append(100_000)
+        if not args.no_million:
+            sizes.append(1_000_000)
+    print("\n# generated aggregates, all four effects; target: throughput per primary at 10^5 and 10^6 within 1.5x "
+          "of that at 10^3, 10^6 primaries in under 2 GB")
     rates = {}
     for n in sizes:
+        t0 = time.perf_counter()
         scene = restructure_scene(big_aggregate(n))
+        built = time.perf_counter() - t0
         for threads in (1, 2):
-            rate, sim = throughput(scene, threads, seconds=3.0)
+            rate, sim = throughput(scene, threads, seconds=3.0 if n < 1_000_000 else 20.0)
             rates[(n, threads)] = rate
-            print(f"  N = {n:>7}  {threads} thread(s) allowed, {sim.threads} used: {rate / 1e6:7.2f} M particle-steps/s, "
-                  f"{sim.state.memory_bytes() / n:7.0f} bytes/particle, "
-                  f"{sim.state.nbr.shape[0] / n:5.1f} list pairs/particle")
-    for threads in (1, 2):
-        print(f"  throughput at {sizes[-1]} vs 1500 ({threads} thread(s)): "
-              f"{rates[(sizes[-1], threads)] / rates[(1500, threads)]:.2f}")
+            print(f"  N = {n:>8}  {threads} thread(s) allowed, {sim.threads} used: {rate / 1e6:7.2f} M particle-steps/s, "
+                  f"engine state {sim.state.memory_bytes() / n:5.0f} bytes/primary "
+                  f"({sim.state.memory_bytes() / 2**30:.3f} GiB), {sim.state.nbr.shape[0] / n:4.1f} list pairs/primary; "
+                  f"process peak RSS {peak_rss_bytes() / 2**30:.2f} GiB (scene built in {built:.0f} s)", flush=True)
+            del sim
+    for n in sizes[1:]:
+        for threads in (1, 2):
+            ratio = rates[(1000, threads)] / rates[(n, threads)]
+            print(f"  per-primary time at {n} / at 1000 ({threads} thread(s) allowed): {ratio:.2f} "
+                  f"({'within' if ratio <= 1.5 else 'beyond'} the 1.5x target)")
     if not args.quick:
         ct = compile_times()
-        print(f"\n# JIT: cold start {ct['cold']:.1f} s, cached start {ct['cached']:.2f} s")
+        print(f"\n# JIT: cold start {ct['cold']:.1f} s, cached start {ct['cached']:.2f} s (target: cached < 2 s)")
 
 
 if __name__ == "__main__":

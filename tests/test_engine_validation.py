@@ -347,3 +347,41 @@ def test_tabulated_soft_forces_match_the_exact_kernels():
     assert np.abs(table - exact).max() <= 1e-6 * np.abs(exact).max()
     with pytest.raises(DeckError, match="equal radii"):
         make_scene(tables, x, radius=np.linspace(R, 1.1 * R, len(x)))
+
+
+def hamaker_approach(soft_interval, steps=10000, samples=12):
+    """Particle 0 free, particle 1 fixed 2.5 r away, attracted by van der Waals only: the gap closes from 7 nm to
+    1.4 nm (just above h0) in 1.2e5 steps. Returns the simulation and its samples (distance, KE, -dU)."""
+    A, h0, rc = 1e-19, 1e-9, 1e-6
+    x = np.array([[0.0, 0.0, 0.0], [0.0, 2.5 * R, 0.0]])
+    sim = Simulation(make_scene({"run": {"dt": 1e-13, "soft_interval": soft_interval}, "contact": {},
+                                 "vdw": {"A": A, "h0": h0, "cutoff": rc}}, x, fixed=[0, 1]))
+    u0 = hamaker_energy(2.5 * R, R, R, A, h0, rc)
+    out = []
+    for _ in range(samples):
+        sim.run(steps)
+        d = float(np.linalg.norm(sim.state.x[1] - sim.state.x[0]))
+        out.append((d, sim.energies()["kinetic"], u0 - hamaker_energy(d, R, R, A, h0, rc)))
+    return sim, np.array(out)
+
+
+def test_multiple_time_stepping_of_soft_forces():
+    """run.soft_interval = k: the soft force acts every k-th step as a k-fold impulse (impulse r-RESPA).
+
+    It is evaluated k times less often; the energy exchanged between the Hamaker potential and the motion
+    and the trajectory both stay within errors that are second order in k dt (measured: KE/-dU off by 1.9e-7
+    at k = 5, 7.7e-7 at k = 10; the distance off by 1.1e-8 and 4.5e-8 of the distance travelled).
+    """
+    exact, ref = hamaker_approach(1)
+    assert ref[-1, 0] - 2 * R < 2e-9 and ref[-1, 0] - 2 * R > 1e-9  # closed to just above h0
+    assert exact.counters()["vdw"] == 1 + 12 * 10000
+    errors = {}
+    for k in (5, 10):
+        sim, mts = hamaker_approach(k)
+        assert sim.counters()["vdw"] == 1 + 12 * 10000 // k
+        energy_error = np.abs(mts[:, 1] / mts[:, 2] - 1.0).max()
+        path_error = np.abs(mts[:, 0] - ref[:, 0]).max() / np.abs(ref[:, 0] - ref[0, 0]).max()
+        assert energy_error < 1e-5 and path_error < 1e-6
+        errors[k] = (energy_error, path_error)
+    for coarse, fine in zip(errors[10], errors[5]):
+        assert 3.0 < coarse / fine < 5.5  # doubling k multiplies the error by ~4: second order

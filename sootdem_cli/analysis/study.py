@@ -19,9 +19,11 @@ Ladders (``knobs`` overrides each; an empty list skips one):
   period   fixed rebuild period in steps (with the reference skin): pairs that close in by more than the
            skin between rebuilds are missed, the reference's accuracy/cost trade;
   cutoff   centre-distance cutoff of the van der Waals and coating pair forces, in r_part;
-  combined the cheapest dt within tol with the cheapest neighbour list and cutoff within tol, since dt
+  soft     run.soft_interval: the soft pair forces evaluated every k steps as k-fold impulses (multiple
+           time stepping, impulse r-RESPA), with the reference cutoff;
+  combined the cheapest dt within tol with the cheapest neighbour list, cutoff and soft interval within tol, since dt
            and a period in steps interact (a longer step covers more distance per rebuild).
-The skin, period and cutoff ladders run at the deck's own dt and dashpot (``knob_dt = "deck"``, about 4x
+The skin, period, cutoff and soft ladders run at the deck's own dt and dashpot (``knob_dt = "deck"``, about 4x
 cheaper than the reference dt; their baseline is the row "dt deck") or, when that setting cannot run or
 ``knob_dt = "reference"``, at the reference dt.
 
@@ -64,6 +66,7 @@ DEFAULT_KNOBS: dict[str, Any] = {
     "skin": (0.05, 0.1, 0.5, 1.0),
     "period": (1, 5, 20, 100, 500),
     "cutoff": (3.0, 4.0, 5.0, 7.0),
+    "soft": (2, 5, 10, 20),
     "combined": True,
     "deck": True,
     "knob_dt": "deck",
@@ -153,6 +156,7 @@ class Setting:
     skin: float
     period: int | None
     cutoff: float | None
+    soft_interval: int = 1
     status: str = "pending"         # ok | refused | failed
     reason: str = ""
     runs: list = field(default_factory=list)
@@ -164,10 +168,11 @@ class Setting:
         self.cutoff = _round(self.cutoff) if self.cutoff is not None else None
 
     def key(self) -> tuple:
-        return (self.dt, self.dashpot, self.skin, self.period, self.cutoff)
+        return (self.dt, self.dashpot, self.skin, self.period, self.cutoff, self.soft_interval)
 
     def knob_overrides(self, cutoff_key: str | None) -> list[str]:
-        out = [f"run.dt={self.dt!r}", f'run.dashpot="{self.dashpot}"', f"run.skin={self.skin!r}"]
+        out = [f"run.dt={self.dt!r}", f'run.dashpot="{self.dashpot}"', f"run.skin={self.skin!r}",
+               f"run.soft_interval={int(self.soft_interval)}"]
         if self.period is not None:
             out.append(f"run.neighbor_update_period={self.period}")
         if cutoff_key is not None and self.cutoff is not None:
@@ -351,6 +356,7 @@ def run_study(deck_path, outdir, *, t_tot: float | None = None, tol: float = 0.0
     skin_deck = float(deck.get("run", "skin") if deck.get("run", "skin") is not None else 0.2 * r)
     period_deck = deck.get("run", "neighbor_update_period")
     dashpot_deck = deck.get("run", "dashpot", "lagged")
+    soft_deck = int(deck.get("run", "soft_interval", 1) or 1)
 
     dt_ref = REF_DT_FACTOR * min(dt_deck, rep["safe_dt"])
     dashpot_ref = "predicted" if nu_max * dt_ref < 1.0 else "lagged"
@@ -360,7 +366,7 @@ def run_study(deck_path, outdir, *, t_tot: float | None = None, tol: float = 0.0
     base = resolved_dict(deck)
     run_t = base["run"]
     run_t.pop("neighbor_update_period", None)
-    run_t.update(dt=dt_ref, dashpot=dashpot_ref, skin=skin_deck, dt_check="warn",
+    run_t.update(dt=dt_ref, dashpot=dashpot_ref, skin=skin_deck, dt_check="warn", soft_interval=1,
                  n_dumps=min(int(run_t.get("n_dumps", 100)), STUDY_DUMPS))
     out_t = base.setdefault("output", {})
     out_t.update(vtu=False, h5=False)
@@ -384,7 +390,7 @@ def run_study(deck_path, outdir, *, t_tot: float | None = None, tol: float = 0.0
         knob_base = Setting("dt deck", "dt", dt_deck, dashpot_deck, skin_deck, None, cutoff_ref)
     if kn["deck"]:
         lad.add(Setting("deck (as given)", "deck", dt_deck, dashpot_deck, skin_deck,
-                        int(period_deck) if period_deck else None, cutoff_deck))
+                        int(period_deck) if period_deck else None, cutoff_deck, soft_deck))
     for dash in kn["dashpot"]:
         if dash != dashpot_ref:
             lad.add(Setting(f"dt ref {dash}", "dashpot", dt_ref, dash, skin_deck, None, cutoff_ref))
@@ -408,11 +414,17 @@ def run_study(deck_path, outdir, *, t_tot: float | None = None, tol: float = 0.0
                 if float(c_r) * r < cutoff_ref:
                     out.append(Setting(f"cutoff {_fmt_r(c_r)} r", "cutoff", dt, dash, skin_deck, None,
                                        float(c_r) * r))
+            for k in kn["soft"]:
+                if int(k) > 1:
+                    out.append(Setting(f"soft every {int(k)}", "soft", dt, dash, skin_deck, None, cutoff_ref,
+                                       int(k)))
         return out
 
     notes = []
     if not has_pair and kn["cutoff"]:
         notes.append("no van der Waals or pair coating force: the cutoff ladder does not apply")
+    if not has_pair and kn["soft"]:
+        notes.append("no van der Waals or pair coating force: the soft-interval ladder does not apply")
 
     say(f"study of {deck.path} ({mode}, t_tot = {T:.3g} s): reference dt = {dt_ref:.3g} s "
         f"({dt_ref / dt_unit:.3g} {unit_name}), dashpot {dashpot_ref}"
@@ -485,6 +497,7 @@ def run_study(deck_path, outdir, *, t_tot: float | None = None, tol: float = 0.0
                                "dashpot": s.dashpot, "skin": s.skin, "skin_r": s.skin / r,
                                "neighbor_update_period": s.period, "cutoff": s.cutoff,
                                "cutoff_r": s.cutoff / r if s.cutoff is not None else None,
+                               "soft_interval": s.soft_interval,
                                "overrides": s.knob_overrides(cutoff_key), "status": s.status,
                                "reason": s.reason, "n_runs": len(s.runs), "runs": s.runs}
         if s.status != "ok":
@@ -567,7 +580,8 @@ def run_study(deck_path, outdir, *, t_tot: float | None = None, tol: float = 0.0
 
 
 def _combined(rows: list[dict], lad: _Ladder, ref: Setting, cutoff_ref, skin_ref) -> list[Setting]:
-    """Cheapest value of each knob within tol, put together: dt (with its dashpot), neighbour list, cutoff.
+    """Cheapest value of each knob within tol, put together: dt (with its dashpot), neighbour list, cutoff,
+    soft interval.
 
     Within tol rather than within the noise: at short t_tot the noise floor can be far below any change of
     dt, and the combination is what the suggestion is chosen from.
@@ -579,6 +593,7 @@ def _combined(rows: list[dict], lad: _Ladder, ref: Setting, cutoff_ref, skin_ref
     dt_row = fastest(("dt", "dashpot"))
     list_row = fastest(("skin", "period"))
     cut_row = fastest(("cutoff",))
+    soft_row = fastest(("soft",))
     parts = {}
     if dt_row is not None and dt_row["dt"] > ref.dt:
         parts["dt"] = dt_row
@@ -586,6 +601,8 @@ def _combined(rows: list[dict], lad: _Ladder, ref: Setting, cutoff_ref, skin_ref
         parts["list"] = list_row
     if cut_row is not None:
         parts["cutoff"] = cut_row
+    if soft_row is not None:
+        parts["soft"] = soft_row
 
     def build(use: tuple[str, ...]) -> Setting:
         dt, dash = (parts["dt"]["dt"], parts["dt"]["dashpot"]) if "dt" in use else (ref.dt, ref.dashpot)
@@ -596,17 +613,18 @@ def _combined(rows: list[dict], lad: _Ladder, ref: Setting, cutoff_ref, skin_ref
         skin, period = ((parts["list"]["skin"], parts["list"]["neighbor_update_period"]) if "list" in use
                         else (skin_ref, None))
         cutoff = parts["cutoff"]["cutoff"] if "cutoff" in use else cutoff_ref
+        soft = parts["soft"]["soft_interval"] if "soft" in use else 1
         name = "combined: " + " + ".join(parts[u]["name"] for u in use)
-        return Setting(name, "combined", dt, dash, skin, period, cutoff)
+        return Setting(name, "combined", dt, dash, skin, period, cutoff, soft)
 
     out = []
-    others = [u for u in ("list", "cutoff") if u in parts]
+    others = [u for u in ("list", "cutoff", "soft") if u in parts]
     wanted: list[tuple[str, ...]] = []
     if "dt" in parts:
         wanted += [("dt", u) for u in others]
-        if len(others) == 2:
+        if len(others) >= 2:
             wanted.append(("dt", *others))
-    elif len(others) == 2:
+    elif len(others) >= 2:
         wanted.append(tuple(others))
     for use in wanted:
         s = build(use)
@@ -642,7 +660,7 @@ def format_table(result: dict) -> str:
     labels = [o["label"] for o in result["observables"]]
     unit = result["stability"]["dt_unit"]
     w = max([len(r["name"]) for r in result["settings"]] + [18])
-    head = (f"{'setting':<{w}} {'dt/' + unit:>9} {'dashpot':<9} {'nlist':<11} {'rc/r':>5} {'wall s':>8} "
+    head = (f"{'setting':<{w}} {'dt/' + unit:>9} {'dashpot':<9} {'nlist':<11} {'rc/r':>5} {'soft':>4} {'wall s':>8} "
             f"{'speed-up':>8} {'max err':>8} " + " ".join(f"{lab:>9}" for lab in labels)
             + f" {'E-bal':>8}  verdict")
     lines = [f"sootdem study: {result['deck']} ({result['mode']}, t_tot = {result['t_tot']:.3g} s, "
@@ -650,12 +668,12 @@ def format_table(result: dict) -> str:
              f"critical step dt_c = {result['stability']['dt_crit']:.3g} s ({result['stability']['stiffest']}), "
              f"safe dt = {result['stability']['safe_dt']:.3g} s", "", head, "-" * len(head)]
     noise = result["noise"]
-    lines.append(f"{'noise (2 spread)':<{w}} {'':>9} {'':<9} {'':<11} {'':>5} {'':>8} {'':>8} {'':>8} "
+    lines.append(f"{'noise (2 spread)':<{w}} {'':>9} {'':<9} {'':<11} {'':>5} {'':>4} {'':>8} {'':>8} {'':>8} "
                  + " ".join(f"{_e(noise[lab]['threshold']):>9}" for lab in labels))
     for row in result["settings"]:
         rc = f"{row['cutoff_r']:.3g}" if row["cutoff_r"] is not None else "-"
         lead = (f"{row['name']:<{w}} {row['dt_fraction']:>9.3g} {row['dashpot']:<9} {_nlist(row):<11} "
-                f"{rc:>5}")
+                f"{rc:>5} {row.get('soft_interval', 1):>4}")
         if row["status"] != "ok":
             lines.append(f"{lead} {'':>8} {'':>8} {'':>8} " + " ".join(f"{'':>9}" for _ in labels)
                          + f" {'':>8}  {row['status']}: {_short(row['reason'])}")
@@ -699,7 +717,7 @@ def format_table(result: dict) -> str:
 def _write_csv(path: Path, result: dict) -> None:
     labels = [o["label"] for o in result["observables"]]
     cols = ["setting", "knob", "status", "reason", "dt_s", "dt_fraction", "dashpot", "skin_m",
-            "neighbor_update_period", "cutoff_m", "n_runs", "wall_s", "wall_std_s", "engine_s", "speedup",
+            "neighbor_update_period", "cutoff_m", "soft_interval", "n_runs", "wall_s", "wall_std_s", "engine_s", "speedup",
             "max_error", "accurate", "within_tol", "pareto", "suggested", "energy_balance_error"]
     cols += [f"{k}_{lab}" for lab in labels for k in ("mean", "error", "noise")]
     cols.append("overrides")
@@ -710,7 +728,7 @@ def _write_csv(path: Path, result: dict) -> None:
             ok = row["status"] == "ok"
             line = [row["name"], row["knob"], row["status"], row["reason"], row["dt"], row["dt_fraction"],
                     row["dashpot"], row["skin"], row["neighbor_update_period"] or "", row["cutoff"] or "",
-                    row["n_runs"]]
+                    row.get("soft_interval", 1), row["n_runs"]]
             line += [row[k] if ok else "" for k in ("wall_s", "wall_std_s", "engine_s", "speedup", "max_error",
                                                      "accurate", "within_tol")]
             line += [row.get("pareto", False), row.get("suggested", False),
@@ -740,7 +758,7 @@ def _plot(path: Path, result: dict) -> None:
     ax = fig.add_subplot(111)
     markers = {"reference": ("k", "s"), "deck": ("tab:purple", "D"), "dt": ("tab:blue", "o"),
                "dashpot": ("tab:cyan", "o"), "skin": ("tab:green", "^"), "period": ("tab:orange", "v"),
-               "cutoff": ("tab:red", "<"), "combined": ("tab:brown", "P")}
+               "cutoff": ("tab:red", "<"), "soft": ("tab:pink", ">"), "combined": ("tab:brown", "P")}
     for knob, (color, marker) in markers.items():
         sel = [r for r in rows if r["knob"] == knob]
         if sel:

@@ -50,7 +50,8 @@ def study_cmd(deck_path: Path, outdir: Path | None, t_tot: float | None, tol: fl
       skin      0.05 ... 1 r_part (skin-tested list: costs time, never accuracy)
       period    fixed neighbour-list rebuild every 1 ... 500 steps (can miss pairs)
       cutoff    3 ... 7 r_part for the van der Waals and coating pair forces
-      combined  the cheapest accurate dt, neighbour list and cutoff together
+      soft      van der Waals and coating forces every 2 ... 20 steps (multiple time stepping)
+      combined  the cheapest accurate dt, neighbour list, cutoff and soft interval together
     The scenes are chaotic, so each setting runs from --noise starts displaced by 1e-15 m
     (generate: different rng seeds) and mean observables are compared; a setting is
     "accurate" when every error is within 2x the spread of the reference runs.

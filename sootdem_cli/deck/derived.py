@@ -121,6 +121,14 @@ def dt_warnings(deck, max_fraction: float = 0.3) -> list[str]:
         out.append(f"run.dt = {dt:.3g} s gives nu*dt = {rep['nu_dt_max']:.2f} for the strongest damper "
                    f"({rep['strongest_damper']}): {state} (needs < 2, keep < 1); "
                    f"safe dt <= {rep['safe_dt']:.3g} s")
+    k = int(deck.get("run", "soft_interval", 1) or 1)
+    if k > 1 and rep["stiffest"] and k * dt >= rep["dt_crit_min"]:
+        # Impulse multiple time stepping resonates where the outer step reaches half a period of a stiff
+        # mode, pi/omega = (pi/2) dt_c; the soft forces are weak, so it grows slowly, but it grows.
+        out.append(f"run.soft_interval = {k}: the soft-force step {k} x dt = {k * dt:.3g} s reaches the critical "
+                   f"step {rep['dt_crit_min']:.3g} s of the stiffest spring; impulse multiple time stepping "
+                   f"resonates near (pi/2) x that; keep soft_interval <= {max(int(rep['dt_crit_min'] / dt), 1)} "
+                   f"or check the error with `sootdem study`")
     return out
 
 

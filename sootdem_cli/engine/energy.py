@@ -11,6 +11,7 @@ import math
 import numpy as np
 from numba import njit
 
+from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.kernels.facets import closest_point_body, surface_hamaker_energy
 from sootdem_cli.engine.kernels.pair import _coating_antiderivative, coating_energy, hamaker_energy
@@ -23,7 +24,7 @@ STORED_NAMES = ("kinetic_translational", "kinetic_rotational", "contact_elastic"
 (E_KT, E_KR, E_CONTACT, E_NECK, E_VDW, E_COAT, E_SUB, E_SUB_VDW, E_TIP, E_TIP_VDW, E_SUB_COAT) = range(11)
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def _body_energy(x, radius, tris, oz, hist, P, base, A, h0, use_vdw, fmax, dc, rate, use_coat):
     elastic = 0.0
     vdw = 0.0
@@ -44,7 +45,7 @@ def _body_energy(x, radius, tris, oz, hist, P, base, A, h0, use_vdw, fmax, dc, r
     return elastic, vdw, coat
 
 
-@njit(cache=True, inline="always")
+@njit(**KERNEL, inline="always")
 def neck_terms(k, x, radius, neck_ij, neck_hist, P):
     """Neck k's extension (gap, > 0 in tension) and the elastic energies 1/2 k xi^2 of its four springs."""
     i = neck_ij[k, 0]
@@ -55,7 +56,7 @@ def neck_terms(k, x, radius, neck_ij, neck_hist, P):
             mode_energy(neck_hist, k, 1, P[p.BOND + p.K_R]), mode_energy(neck_hist, k, 2, P[p.BOND + p.K_O]))
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def stored_energies(x, v, w, radius, mass, inertia, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive,
                     sub_tris, tip_tris, body_hist, tip_state, P, IP):
     out = np.zeros(len(STORED_NAMES))
@@ -101,7 +102,7 @@ def stored_energies(x, v, w, radius, mass, inertia, row_start, nbr, hist, pstate
     return out
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def neck_energies(x, radius, neck_ij, neck_hist, neck_alive, P):
     """Per-neck elastic energies (K, 5): tensile normal, compressive normal, tangential, rolling, torsional.
 

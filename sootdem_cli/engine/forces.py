@@ -13,6 +13,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.kernels.facets import (closest_point_body, spring_surface, surface_hamaker_force)
 from sootdem_cli.engine.kernels.pair import add_pair_force, coating_force, hamaker_force, spring_pair, unit_normal
@@ -34,11 +35,15 @@ N_ACC = 10
 _NO_SPHERE = np.zeros(4)
 
 
-@njit(cache=True)
-def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt, f_out, tq_out, acc, cnt):
+@njit(**KERNEL)
+def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt, soft_weight, f_out, tq_out,
+              acc, cnt):
+    """Contacts of rows lo..hi-1, and their soft pair forces times ``soft_weight`` (0 skips them: a step
+    between two multiple-time-stepping impulses)."""
     use_contact = (flags & p.EFF_CONTACT) != 0
-    use_vdw = (flags & p.EFF_VDW) != 0
-    use_coat = (flags & p.EFF_COAT_PAIR) != 0
+    soft = soft_weight != 0.0
+    use_vdw = soft and (flags & p.EFF_VDW) != 0
+    use_coat = soft and (flags & p.EFF_COAT_PAIR) != 0
     A = P[p.VDW_A]
     h0 = P[p.VDW_H0]
     rc_vdw2 = P[p.VDW_RC] ** 2 if use_vdw else -1.0
@@ -77,7 +82,7 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
                 # Beyond contact and saturation the soft forces are one smooth function of d^2: no sqrt.
                 u = (d2 - t_s0) * t_inv
                 k = min(int(u), t_last - 1)
-                fcd = P[p.N_P + k] + (u - k) * (P[p.N_P + k + 1] - P[p.N_P + k])
+                fcd = soft_weight * (P[p.N_P + k] + (u - k) * (P[p.N_P + k + 1] - P[p.N_P + k]))
                 add_pair_force(f_out, i, j, -fcd * dx, -fcd * dy, -fcd * dz)
                 if d2 < rc_vdw2:
                     n_vdw += 1
@@ -108,6 +113,7 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
                 fc += coating_force(d, fmax, dc, rate)
                 n_coat += 1
             if fc != 0.0:
+                fc *= soft_weight
                 add_pair_force(f_out, i, j, -fc * nx, -fc * ny, -fc * nz)
     acc[A_DAMP] += damp
     acc[A_FRIC] += fric
@@ -116,7 +122,7 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
     cnt[p.C_COAT] += n_coat
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P, lagged, dt, f_out, tq_out, acc,
                cnt):
     """Bonded necks, evaluated whatever the distance of the pair (a neck never leaves a list)."""
@@ -140,7 +146,7 @@ def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, 
     cnt[p.C_NECK] += n_eval
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, base, A, h0, use_vdw, coat_fmax,
                coat_cut, coat_rate, use_coat, lagged, dt, f, tq, acc, cnt, is_tip):
     """One rigid body (translated by oz along z, moving at vfz) acting on primaries lo..hi-1."""
@@ -200,7 +206,7 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
         cnt[p.C_SUBSTRATE] += n_eval
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def sphere_range(lo, hi, x, v, vp, radius, cx, cy, cz, R, P, lagged, f, acc, cnt):
     """Drag of the shrinking coating sphere on the primaries at its surface (model.md §9.3)."""
     u = P[p.SPHERE_U]
@@ -231,7 +237,7 @@ def sphere_range(lo, hi, x, v, vp, radius, cx, cy, cz, R, P, lagged, f, acc, cnt
     cnt[p.C_SPHERE] += n_eval
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def unary_range(lo, hi, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, body_touch, tip_state, sphere, P, IP,
                 dt, f, tq, acc, cnt):
     flags = IP[p.FLAGS]
@@ -250,7 +256,7 @@ def unary_range(lo, hi, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, 
         sphere_range(lo, hi, x, v, vp, radius, sphere[0], sphere[1], sphere[2], sphere[3], P, lagged, f, acc, cnt)
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def applied_force(x, vp, P, IP, f, acc, cnt):
     """Constant force pushing two chosen primaries apart along their line of centres (model.md §9.5)."""
     i = IP[p.APPLIED_I]
@@ -272,7 +278,7 @@ def applied_force(x, vp, P, IP, f, acc, cnt):
     cnt[p.C_APPLIED] += 1
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def sphere_geometry(x, P, IP, t):
     """Centre and radius of the shrinking coating sphere at time t (the centre follows the centre of mass)."""
     n = x.shape[0]
@@ -290,15 +296,16 @@ def sphere_geometry(x, P, IP, t):
     return out
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def forces_serial(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive, sub_tris,
-                  tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, f, tq, fbuf, tqbuf, chunk_rows,
+                  tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, fbuf, tqbuf, chunk_rows,
                   neck_chunks, acc, cnt):
     n = x.shape[0]
     flags = IP[p.FLAGS]
     f[:, :] = 0.0
     tq[:, :] = 0.0
-    pair_rows(0, n, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt, f, tq, acc[0], cnt[0])
+    pair_rows(0, n, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt, soft_weight, f, tq, acc[0],
+              cnt[0])
     if (flags & p.EFF_NECK) != 0:
         neck_range(0, neck_ij.shape[0], x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P,
                    (flags & p.LAGGED_DASHPOTS) != 0, dt, f, tq, acc[0], cnt[0])
@@ -309,10 +316,10 @@ def forces_serial(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij
         applied_force(x, vp, P, IP, f, acc[0], cnt[0])
 
 
-@njit(cache=True, parallel=True)
+@njit(**KERNEL, parallel=True)
 def forces_parallel(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive, sub_tris,
-                    tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, f, tq, fbuf, tqbuf, chunk_rows,
-                    neck_chunks, acc, cnt):
+                    tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, fbuf, tqbuf,
+                    chunk_rows, neck_chunks, acc, cnt):
     n = x.shape[0]
     flags = IP[p.FLAGS]
     n_chunks = fbuf.shape[0]
@@ -323,7 +330,7 @@ def forces_parallel(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_
         fb[:, :] = 0.0
         tb[:, :] = 0.0
         pair_rows(chunk_rows[c], chunk_rows[c + 1], x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt,
-                  fb, tb, acc[c], cnt[c])
+                  soft_weight, fb, tb, acc[c], cnt[c])
         if use_necks:
             neck_range(neck_chunks[c], neck_chunks[c + 1], x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P,
                        (flags & p.LAGGED_DASHPOTS) != 0, dt, fb, tb, acc[c], cnt[c])

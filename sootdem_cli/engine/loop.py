@@ -5,6 +5,8 @@ leapfrog (model.md §10); velocity-dependent forces see the half-step velocity, 
 stored velocity is the full-step one, so kinetic energy is not lagged. Time is t = step * dt, advanced
 properly (the reference integrator never advances it, quirk 9), and each step evaluates the forces once.
 
+With run.soft_interval = k > 1 the soft pair forces act as k-fold impulses every k-th step (soft_weight_at).
+
 Step order (fixed): kick + drift -> tip moves to t + dt -> neighbour-list rebuild test -> forces ->
 kick -> walls -> non-finite check -> neck breaking -> tip force filter and record.
 """
@@ -16,6 +18,7 @@ import math
 import numpy as np
 from numba import njit
 
+from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.forces import (A_BODY_OVERLAP, A_BODY_OVERLAP_I, A_DAMP, A_FRIC, A_TIP_FZ, A_TIP_WORK,
                                        A_WORK, forces_parallel, forces_serial)
@@ -27,7 +30,7 @@ from sootdem_cli.engine.kernels.pair import log_cosh
 from sootdem_cli.engine.neighbors import BONDED, TOUCHING, build, find_slot
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def tip_offset(P, t):
     """Apex displacement along z at time t for v_z = v_afm tanh(s (t - t_rev)), integrated exactly."""
     v = P[p.V_AFM]
@@ -36,16 +39,30 @@ def tip_offset(P, t):
     return (v / s) * (log_cosh(s * (t - tr)) - log_cosh(-s * tr))
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def tip_velocity(P, t):
     return P[p.V_AFM] * math.tanh(P[p.SHARPNESS] * (t - P[p.T_REV]))
 
 
-@njit(cache=True)
+@njit(**KERNEL)
+def soft_weight_at(step, interval):
+    """Weight of the soft pair forces in the evaluation at time step * dt (multiple time stepping).
+
+    Impulse r-RESPA: the soft forces act only at every ``interval``-th evaluation, multiplied by the interval,
+    so the two half-kicks around it are the outer half-kicks (interval * dt / 2 each) of the slow force; the
+    stiff forces are integrated with dt in between. With interval 1 this is plain velocity Verlet.
+    """
+    if interval <= 1:
+        return 1.0
+    return float(interval) if step % interval == 0 else 0.0
+
+
+@njit(**KERNEL)
 def evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive,
-                    sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, f, tq, fbuf, tqbuf,
+                    sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, fbuf, tqbuf,
                     chunk_rows, neck_chunks, acc, cnt, ledger, counters, weight):
-    """Forces at the current state; ``dt`` advances the springs (0 for the evaluation before the first step).
+    """Forces at the current state; ``dt`` advances the springs (0 for the evaluation before the first step),
+    ``soft_weight`` multiplies the soft pair forces (see soft_weight_at).
 
     Powers (damping, external work) are integrated with the trapezoid rule that velocity Verlet implies:
     a force acts through two half-kicks, so its power counts dt/2 at the first evaluation (weight 0.5) and dt
@@ -55,11 +72,11 @@ def evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist,
     cnt[:, :] = 0
     if use_parallel:
         forces_parallel(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive, sub_tris,
-                        tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, f, tq, fbuf, tqbuf, chunk_rows,
+                        tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, fbuf, tqbuf, chunk_rows,
                         neck_chunks, acc, cnt)
     else:
         forces_serial(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive, sub_tris,
-                      tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, f, tq, fbuf, tqbuf, chunk_rows,
+                      tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, fbuf, tqbuf, chunk_rows,
                       neck_chunks, acc, cnt)
     tip_fz = 0.0
     damping = 0.0
@@ -90,7 +107,7 @@ def evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist,
     return overlap, overlap_i
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def break_necks(step, x, radius, neck_ij, neck_hist, neck_alive, neck_strength, neck_break_step, neck_break_mode,
                 row_start, nbr, pstate, hist, P, IP, ledger):
     """Break the necks whose strain exceeds their threshold; the pair becomes an ordinary contact pair."""
@@ -142,7 +159,7 @@ def break_necks(step, x, radius, neck_ij, neck_hist, neck_alive, neck_strength, 
     return n_broken
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_mass, inv_inertia, fixed, x_ref,
             row_start, nbr, hist, pstate, chunk_rows, neck_ij, neck_hist, neck_alive, neck_strength,
             neck_break_step, neck_break_mode, neck_chunks, sub_tris, tip_tris, body_hist, body_touch, tip_state,
@@ -161,6 +178,7 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
     use_walls = (flags & p.EFF_WALLS) != 0
     breaking = (flags & (p.BREAK_PSI | p.BREAK_STRENGTH)) != 0
     record_period = IP[p.RECORD_PERIOD]
+    soft_interval = IP[p.SOFT_INTERVAL]
     box = P[p.BOX_HALF]
     n_chunks = fbuf.shape[0]
     max_speed2 = P[p.MAX_SPEED] ** 2 if P[p.MAX_SPEED] > 0.0 else np.inf
@@ -199,10 +217,11 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
                                                              neck_ij, neck_alive, n_chunks)
             x_ref[:, :] = x
             counters[p.C_REBUILDS] += 1
+        soft_weight = soft_weight_at(step + 1, soft_interval)
         overlap, overlap_i = evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate,
                                              neck_ij, neck_hist, neck_alive, sub_tris, tip_tris, body_hist,
-                                             body_touch, tip_state, P, IP, t_new, dt, f, tq, fbuf, tqbuf, chunk_rows,
-                                             neck_chunks, acc, cnt, ledger, counters, 1.0)
+                                             body_touch, tip_state, P, IP, t_new, dt, soft_weight, f, tq, fbuf, tqbuf,
+                                             chunk_rows, neck_chunks, acc, cnt, ledger, counters, 1.0)
         bad = -1
         code = p.ST_OK
         for i in range(n):
@@ -246,8 +265,8 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
                 old_tip = ledger[p.L_TIP_POWER]
                 evaluate_forces(use_parallel, x, v, w, v, w, radius, row_start, nbr, hist, pstate, neck_ij,
                                 neck_hist, neck_alive, sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP,
-                                t_new, 0.0, f, tq, fbuf, tqbuf, chunk_rows, neck_chunks, acc, cnt, ledger, counters,
-                                0.0)
+                                t_new, 0.0, soft_weight, f, tq, fbuf, tqbuf, chunk_rows, neck_chunks, acc, cnt, ledger,
+                                counters, 0.0)
                 half = 0.5 * dt
                 ledger[p.L_DAMPING] += half * (ledger[p.L_DAMPING_POWER] - old_damp)
                 ledger[p.L_WORK] += half * (ledger[p.L_WORK_POWER] - old_work)

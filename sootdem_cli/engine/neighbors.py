@@ -12,6 +12,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from sootdem_cli.engine.jit import KERNEL
+
 BONDED = np.uint8(1)
 TOUCHING = np.uint8(2)
 
@@ -20,7 +22,7 @@ TOUCHING = np.uint8(2)
 MAX_CELLS_PER_AXIS = 1 << 20
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def _cell_setup(x, cell):
     n = x.shape[0]
     lo0 = x[0, 0]
@@ -46,12 +48,12 @@ def _cell_setup(x, cell):
     return lo0, lo1, lo2, nx, ny, nz, cell
 
 
-@njit(cache=True, inline="always")
+@njit(**KERNEL, inline="always")
 def _cell_of(x, i, lo0, lo1, lo2, cell):
     return (int((x[i, 0] - lo0) / cell), int((x[i, 1] - lo1) / cell), int((x[i, 2] - lo2) / cell))
 
 
-@njit(cache=True, parallel=True)
+@njit(**KERNEL, parallel=True)
 def _scan(x, radius_list, lo0, lo1, lo2, cell, nx, ny, nz, sorted_keys, order, row_start, nbr, fill):
     """Count (fill=False) or store (fill=True) the neighbours j > i of every i; race-free per row."""
     n = x.shape[0]
@@ -92,7 +94,7 @@ def _scan(x, radius_list, lo0, lo1, lo2, cell, nx, ny, nz, sorted_keys, order, r
     return counts
 
 
-@njit(cache=True, inline="always")
+@njit(**KERNEL, inline="always")
 def find_slot(row_start, nbr, i, j):
     """Slot of pair (i, j), i < j, in the half list, or -1."""
     lo = row_start[i]
@@ -108,7 +110,7 @@ def find_slot(row_start, nbr, i, j):
     return -1
 
 
-@njit(cache=True, parallel=True)
+@njit(**KERNEL, parallel=True)
 def _carry(row_start, nbr, old_start, old_nbr, old_hist, old_state, hist, state):
     n = row_start.shape[0] - 1
     for i in prange(n):
@@ -122,7 +124,7 @@ def _carry(row_start, nbr, old_start, old_nbr, old_hist, old_state, hist, state)
                         hist[s, m, c] = old_hist[o, m, c]
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def _chunks(row_start, n_chunks):
     """Row boundaries that give each chunk about the same number of pairs (the parallel kernels' work split)."""
     n = row_start.shape[0] - 1
@@ -140,7 +142,7 @@ def _chunks(row_start, n_chunks):
     return bounds
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def build(x, radius_list, old_start, old_nbr, old_hist, old_state, neck_ij, neck_alive, n_chunks):
     """A new half list of every pair closer than ``radius_list`` (centre distance), history carried over.
 

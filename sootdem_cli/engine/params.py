@@ -68,6 +68,9 @@ APPLIED_J = 2
 REBUILD_PERIOD = 3   # > 0 forces a fixed neighbour-list rebuild period
 RECORD_PERIOD = 4    # steps between force-curve samples of the AFM tip
 HEMISPHERE = 5
+# Multiple time stepping: the soft pair forces (van der Waals, coating) are evaluated every SOFT_INTERVAL
+# steps and applied as SOFT_INTERVAL-fold impulses (impulse r-RESPA); 1 evaluates them every step.
+SOFT_INTERVAL = 6
 N_IP = 8
 
 # Effect bits of IP[FLAGS]: a scene switches on only the effects its deck names.

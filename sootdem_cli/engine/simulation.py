@@ -11,7 +11,7 @@ import numpy as np
 from sootdem_cli.engine import neighbors
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.energy import STORED_NAMES, neck_energies, stored_energies
-from sootdem_cli.engine.loop import advance, evaluate_forces
+from sootdem_cli.engine.loop import advance, evaluate_forces, soft_weight_at
 from sootdem_cli.engine.state import EngineState
 from sootdem_cli.errors import RunError
 
@@ -63,7 +63,8 @@ class Simulation:
         s = self.state
         evaluate_forces(self.use_parallel, s.x, s.v, s.w, s.v, s.w, s.radius, s.row_start, s.nbr, s.hist, s.pstate,
                         s.neck_ij, s.neck_hist, s.neck_alive, s.sub_tris, s.tip_tris, s.body_hist, s.body_touch,
-                        s.tip_state, s.P, s.IP, self.time, dt_springs, s.f, s.tq, s.fbuf, s.tqbuf, s.chunk_rows,
+                        s.tip_state, s.P, s.IP, self.time, dt_springs, soft_weight_at(self.step, s.IP[p.SOFT_INTERVAL]),
+                        s.f, s.tq, s.fbuf, s.tqbuf, s.chunk_rows,
                         s.neck_chunks, s.acc, s.cnt, s.ledger, s.counters, 0.5)
 
     def run(self, n_steps: int) -> int:

@@ -110,6 +110,7 @@ def pack_parameters(tables: dict, r_part: float, max_radius: float | None = None
                                    max_radius if max_radius is not None else r_part, P[p.SKIN])
     period = run.get("neighbor_update_period")
     IP[p.REBUILD_PERIOD] = int(period) if period else 0
+    IP[p.SOFT_INTERVAL] = int(_value(tables, "run", "soft_interval") or 1)
     if run.get("dashpot", "lagged") != "predicted":
         flags |= p.LAGGED_DASHPOTS
     IP[p.FLAGS] = flags

@@ -14,11 +14,12 @@ import math
 
 from numba import njit
 
+from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.engine.kernels.shear import shear_mode
 from sootdem_cli.engine import params as p
 
 
-@njit(cache=True, inline="always")
+@njit(**KERNEL, inline="always")
 def closest_point_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     abx = bx - ax
     aby = by - ay
@@ -65,7 +66,7 @@ def closest_point_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     return ax + abx * s + acx * t, ay + aby * s + acy * t, az + abz * s + acz * t
 
 
-@njit(cache=True, inline="always")
+@njit(**KERNEL, inline="always")
 def closest_point_body(px, py, pz, tris, ox, oy, oz):
     """Closest point to (px, py, pz) over all triangles of a body translated by (ox, oy, oz); with its distance."""
     best = 1e300
@@ -90,7 +91,7 @@ def closest_point_body(px, py, pz, tris, ox, oy, oz):
     return qx, qy, qz, math.sqrt(best)
 
 
-@njit(cache=True, inline="always")
+@njit(**KERNEL, inline="always")
 def surface_hamaker_force(h, r, A, h0):
     """Sphere-half-space Hamaker attraction (2A/3) r^3 / (h^2 (h + 2r)^2), gap clamped at h0 (model.md §7.4)."""
     if h < h0:
@@ -99,19 +100,19 @@ def surface_hamaker_force(h, r, A, h0):
     return (2.0 / 3.0) * A * r * r * r / (s * s)
 
 
-@njit(cache=True, inline="always")
+@njit(**KERNEL, inline="always")
 def _surface_hamaker_energy_raw(h, r, A):
     return -(A / 6.0) * (r / h + r / (h + 2.0 * r) + math.log(h / (h + 2.0 * r)))
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def surface_hamaker_energy(h, r, A, h0):
     if h >= h0:
         return _surface_hamaker_energy_raw(h, r, A)
     return _surface_hamaker_energy_raw(h0, r, A) - surface_hamaker_force(h0, r, A, h0) * (h0 - h)
 
 
-@njit(cache=True, inline="always")
+@njit(**KERNEL, inline="always")
 def _surface_velocities(i, nx, ny, nz, arm, r, v, w, vfz):
     dvx = v[i, 0]
     dvy = v[i, 1]
@@ -132,7 +133,7 @@ def _surface_velocities(i, nx, ny, nz, arm, r, v, w, vfz):
             r * wn * nx, r * wn * ny, r * wn * nz)
 
 
-@njit(cache=True, inline="always")
+@njit(**KERNEL, inline="always")
 def spring_surface(i, nx, ny, nz, delta, v, w, vp, wp, radius, hist, P, base, vfz, lagged, dt, tq_out):
     """Contact of primary i with a body point moving at (0, 0, vfz); the history slot is the primary's index.
 

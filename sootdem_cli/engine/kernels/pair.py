@@ -11,11 +11,12 @@ import math
 
 from numba import njit
 
+from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.engine.kernels.shear import shear_mode
 from sootdem_cli.engine import params as p
 
 
-@njit(cache=True, inline="always")
+@njit(**KERNEL, inline="always")
 def unit_normal(dx, dy, dz, d):
     """(dx, dy, dz) / d; +z for coincident centres, where no direction exists (the scene refuses such starts)."""
     if d > 0.0:
@@ -24,7 +25,7 @@ def unit_normal(dx, dy, dz, d):
     return 0.0, 0.0, 1.0
 
 
-@njit(cache=True, inline="always")
+@njit(**KERNEL, inline="always")
 def add_pair_force(f_out, i, j, fx, fy, fz):
     """Force (fx, fy, fz) on i and its reaction on j (Newton's third law by construction)."""
     f_out[i, 0] += fx
@@ -35,7 +36,7 @@ def add_pair_force(f_out, i, j, fx, fy, fz):
     f_out[j, 2] -= fz
 
 
-@njit(cache=True, inline="always")
+@njit(**KERNEL, inline="always")
 def hamaker_force(d, ri, rj, A, h0):
     """Magnitude of the attractive sphere-sphere Hamaker force at centre distance d (model.md §7.1).
 
@@ -56,7 +57,7 @@ def hamaker_force(d, ri, rj, A, h0):
     return (32.0 / 3.0) * A * d * r3 / (a * a * b * b)
 
 
-@njit(cache=True, inline="always")
+@njit(**KERNEL, inline="always")
 def hamaker_energy_raw(d, ri, rj, A):
     two_p = 2.0 * ri * rj
     d2 = d * d
@@ -68,7 +69,7 @@ def hamaker_energy_raw(d, ri, rj, A):
     return -(A / 6.0) * (two_p / a + two_p / b + math.log1p(-2.0 * two_p / b))
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def hamaker_energy(d, ri, rj, A, h0, rc):
     """Hamaker potential shifted to zero at the cutoff rc and continued linearly below the saturation gap."""
     d_min = ri + rj + h0
@@ -78,7 +79,7 @@ def hamaker_energy(d, ri, rj, A, h0, rc):
     return hamaker_energy_raw(d_min, ri, rj, A) - hamaker_force(d_min, ri, rj, A, h0) * (d_min - d) - shift
 
 
-@njit(cache=True, inline="always")
+@njit(**KERNEL, inline="always")
 def coating_force(d, fmax, dc, rate):
     """Attractive capillary pair force of the coating: fmax (1 - tanh(rate (d - dc)))/2 (model.md §9.1).
 
@@ -88,19 +89,19 @@ def coating_force(d, fmax, dc, rate):
     return fmax / (1.0 + math.exp(2.0 * rate * (d - dc)))
 
 
-@njit(cache=True, inline="always")
+@njit(**KERNEL, inline="always")
 def log_cosh(x):
     """ln cosh(x) without overflow for large |x|."""
     ax = abs(x)
     return ax + math.log1p(math.exp(-2.0 * ax)) - math.log(2.0)
 
 
-@njit(cache=True, inline="always")
+@njit(**KERNEL, inline="always")
 def _coating_antiderivative(u, fmax, dc, rate):
     return 0.5 * fmax * (u - log_cosh(rate * (u - dc)) / rate)
 
 
-@njit(cache=True)
+@njit(**KERNEL)
 def coating_energy(d, fmax, dc, rate, rc):
     """Potential of the coating force, zero at the cutoff rc: U(d) = -int_d^rc F."""
     if d >= rc:
@@ -108,7 +109,7 @@ def coating_energy(d, fmax, dc, rate, rc):
     return -(_coating_antiderivative(rc, fmax, dc, rate) - _coating_antiderivative(d, fmax, dc, rate))
 
 
-@njit(cache=True, inline="always")
+@njit(**KERNEL, inline="always")
 def relative_velocities(i, j, nx, ny, nz, a_i, a_j, a_roll, r_eff, v, w):
     """Approach speed and the sliding, rolling and torsional relative velocities of i with respect to j."""
     dvx = v[i, 0] - v[j, 0]
@@ -137,7 +138,7 @@ def relative_velocities(i, j, nx, ny, nz, a_i, a_j, a_roll, r_eff, v, w):
             r_eff * wn * nx, r_eff * wn * ny, r_eff * wn * nz)
 
 
-@njit(cache=True, inline="always")
+@njit(**KERNEL, inline="always")
 def spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, slot, P, base, bonded, lagged, dt, f_out,
                 tq_out):
     """Normal + tangential + rolling + torsional spring-dashpots between i and j, accumulated into the outputs.

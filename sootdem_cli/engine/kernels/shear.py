@@ -16,8 +16,10 @@ import math
 
 from numba import njit
 
+from sootdem_cli.engine.jit import KERNEL
 
-@njit(cache=True, inline="always")
+
+@njit(**KERNEL, inline="always")
 def shear_mode(hist, slot, m, nx, ny, nz, vx, vy, vz, ux, uy, uz, wx, wy, wz, k, g, mu, phi, f_load, dt, torsion,
                limited):
     """Advance spring ``hist[slot, m]``; return (f, damping power, friction loss over this step).
@@ -99,19 +101,19 @@ def shear_mode(hist, slot, m, nx, ny, nz, vx, vy, vz, ux, uy, uz, wx, wy, wz, k,
     return fx, fy, fz, damping, friction
 
 
-@njit(cache=True, inline="always")
+@njit(**KERNEL, inline="always")
 def mode_energy(hist, slot, m, k):
     """Elastic energy 1/2 k |xi|^2 of history spring m of ``slot``."""
     return 0.5 * k * (hist[slot, m, 0] ** 2 + hist[slot, m, 1] ** 2 + hist[slot, m, 2] ** 2)
 
 
-@njit(cache=True, inline="always")
+@njit(**KERNEL, inline="always")
 def spring_energy(hist, slot, k_t, k_r, k_o):
     """Elastic energy 1/2 k |xi|^2 summed over the three history springs of ``slot``."""
     return mode_energy(hist, slot, 0, k_t) + mode_energy(hist, slot, 1, k_r) + mode_energy(hist, slot, 2, k_o)
 
 
-@njit(cache=True, inline="always")
+@njit(**KERNEL, inline="always")
 def release_springs(hist, slot, k_t, k_r, k_o):
     """Zero the three history springs of ``slot`` (a contact that opened); return the energy they held."""
     e = spring_energy(hist, slot, k_t, k_r, k_o)
