@@ -385,3 +385,27 @@ def test_multiple_time_stepping_of_soft_forces():
         errors[k] = (energy_error, path_error)
     for coarse, fine in zip(errors[10], errors[5]):
         assert 3.0 < coarse / fine < 5.5  # doubling k multiplies the error by ~4: second order
+
+
+def test_contact_steps_skip_only_pairs_that_cannot_touch():
+    """Steps without soft forces read only the pairs within the skin at the last rebuild (neighbors.NEAR).
+
+    A primary shot along a row of spaced primaries (gaps of 2 r, far beyond the 0.2 r skin; elastic contacts, a
+    Newton's cradle with gaps) hits each in turn,
+    over many skin-tested rebuilds: the trajectory is bit for bit that of a list rebuilt every step, where
+    every pair is read.
+    """
+    x = np.array([[4.0 * R * k, 0.0, 0.0] for k in range(6)])
+    v = np.zeros_like(x)
+    v[0, 0] = 50.0
+    runs = {}
+    for label, run in (("skin", {}), ("every step", {"neighbor_update_period": 1})):
+        sim = Simulation(make_scene({"run": {"dt": 5e-14, **run}, "contact": dict(UNDAMPED)}, x, v=v))
+        sim.run(80000)
+        runs[label] = sim
+    skin, every = runs["skin"], runs["every step"]
+    assert skin.counters()["neighbor_rebuilds"] > 10
+    assert skin.counters()["contact"] > 0
+    assert np.abs(skin.state.x[5] - x[5]).max() > R  # the momentum reached the end of the row
+    np.testing.assert_array_equal(skin.state.x, every.state.x)
+    np.testing.assert_array_equal(skin.state.v, every.state.v)

@@ -18,7 +18,7 @@ from sootdem_cli.engine import params as p
 from sootdem_cli.engine.kernels.facets import (closest_point_body, spring_surface, surface_hamaker_force)
 from sootdem_cli.engine.kernels.pair import add_pair_force, coating_force, hamaker_force, spring_pair, unit_normal
 from sootdem_cli.engine.kernels.shear import release_springs
-from sootdem_cli.engine.neighbors import BONDED, TOUCHING
+from sootdem_cli.engine.neighbors import BONDED, NEAR, TOUCHING
 
 # Per-chunk accumulator slots.
 A_DAMP = 0
@@ -41,9 +41,9 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
     """Contacts of rows lo..hi-1, and their soft pair forces times ``soft_weight`` (0 skips them: a step
     between two multiple-time-stepping impulses)."""
     use_contact = (flags & p.EFF_CONTACT) != 0
-    soft = soft_weight != 0.0
-    use_vdw = soft and (flags & p.EFF_VDW) != 0
-    use_coat = soft and (flags & p.EFF_COAT_PAIR) != 0
+    use_vdw = soft_weight != 0.0 and (flags & p.EFF_VDW) != 0
+    use_coat = soft_weight != 0.0 and (flags & p.EFF_COAT_PAIR) != 0
+    soft = use_vdw or use_coat
     A = P[p.VDW_A]
     h0 = P[p.VDW_H0]
     rc_vdw2 = P[p.VDW_RC] ** 2 if use_vdw else -1.0
@@ -53,9 +53,8 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
     rc_coat2 = P[p.COAT_RC] ** 2 if use_coat else -1.0
     cut2 = max(rc_vdw2, rc_coat2)
     lagged = (flags & p.LAGGED_DASHPOTS) != 0
-    use_table = (flags & p.SOFT_TABLE) != 0
+    use_table = soft and (flags & p.SOFT_TABLE) != 0
     t_s0 = P[p.TABLE_S0]
-    t_s1 = P[p.TABLE_S1]
     t_inv = P[p.TABLE_INV_DS]
     t_last = int(P[p.TABLE_N]) - 1
     damp = 0.0
@@ -69,13 +68,17 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
         xi2 = x[i, 2]
         ri = radius[i]
         for s in range(row_start[i], row_start[i + 1]):
+            st = pstate[s]
+            if not soft and (st & (NEAR | BONDED)) != NEAR:
+                # Contacts only (a step between two soft impulses, or no soft forces at all): pairs too far
+                # to touch before the next rebuild, and necks (neck_range), are skipped unread.
+                continue
             j = nbr[s]
             dx = xi0 - x[j, 0]
             dy = xi1 - x[j, 1]
             dz = xi2 - x[j, 2]
             d2 = dx * dx + dy * dy + dz * dz
             rsum = ri + radius[j]
-            st = pstate[s]
             if d2 >= cut2 and d2 >= rsum * rsum and (st & TOUCHING) == 0:
                 continue
             if use_table and d2 >= t_s0 and (st & TOUCHING) == 0:

@@ -45,6 +45,13 @@ def tip_velocity(P, t):
 
 
 @njit(**KERNEL)
+def contact_reach(P, IP):
+    """Surface gap within which a pair may touch before the next rebuild (neighbors.NEAR): the skin under
+    the skin test (no primary moves more than half of it in between), any gap under a fixed period."""
+    return P[p.SKIN] if IP[p.REBUILD_PERIOD] <= 0 else np.inf
+
+
+@njit(**KERNEL)
 def soft_weight_at(step, interval):
     """Weight of the soft pair forces in the evaluation at time step * dt (multiple time stepping).
 
@@ -160,7 +167,7 @@ def break_necks(step, x, radius, neck_ij, neck_hist, neck_alive, neck_strength, 
 
 
 @njit(**KERNEL)
-def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_mass, inv_inertia, fixed, x_ref,
+def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_mass, inv_inertia, x_ref,
             row_start, nbr, hist, pstate, chunk_rows, neck_ij, neck_hist, neck_alive, neck_strength,
             neck_break_step, neck_break_mode, neck_chunks, sub_tris, tip_tris, body_hist, body_touch, tip_state,
             record, record_n, P, IP, ledger, counters, fbuf, tqbuf, acc, cnt, status):
@@ -190,31 +197,36 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
         step = step0 + s
         t_new = (step + 1) * dt
         moved2 = 0.0
+        # Fixed primaries have zero inverse mass and inertia (EngineState): their kicks vanish, no branch.
         for i in range(n):
-            if not fixed[i]:
-                for d in range(3):
-                    v[i, d] += 0.5 * dt * f[i, d] * inv_mass[i]
-                    w[i, d] += 0.5 * dt * tq[i, d] * inv_inertia[i]
+            im = inv_mass[i]
+            ii = inv_inertia[i]
+            m2 = 0.0
             for d in range(3):
-                x[i, d] += v[i, d] * dt
+                dv = 0.5 * dt * f[i, d] * im
+                dw = 0.5 * dt * tq[i, d] * ii
+                vh = v[i, d] + dv
+                wh = w[i, d] + dw
+                v[i, d] = vh
+                w[i, d] = wh
+                xn = x[i, d] + vh * dt
+                x[i, d] = xn
                 # The velocity predicted at the end of the step: the dashpots' power (and, unless they are
                 # lagged, their force) uses it.
-                vp[i, d] = v[i, d] + 0.5 * dt * f[i, d] * inv_mass[i]
-                wp[i, d] = w[i, d] + 0.5 * dt * tq[i, d] * inv_inertia[i]
-            ddx = x[i, 0] - x_ref[i, 0]
-            ddy = x[i, 1] - x_ref[i, 1]
-            ddz = x[i, 2] - x_ref[i, 2]
-            m2 = ddx * ddx + ddy * ddy + ddz * ddz
-            if m2 > moved2:
-                moved2 = m2
+                vp[i, d] = vh + dv
+                wp[i, d] = wh + dw
+                dd = xn - x_ref[i, d]
+                m2 += dd * dd
+            moved2 = max(moved2, m2)
         if use_tip:
             tip_state[p.TS_OFFSET] = tip_offset(P, t_new)
             # The dashpots see the half-step velocity of the primaries; the tip's matches it.
             tip_state[p.TS_VZ] = tip_velocity(P, t_new - 0.5 * dt)
         rebuild = (step + 1) % period == 0 if period > 0 else moved2 > half_skin2
         if rebuild:
-            row_start, nbr, hist, pstate, chunk_rows = build(x, P[p.LIST_RADIUS], row_start, nbr, hist, pstate,
-                                                             neck_ij, neck_alive, n_chunks)
+            row_start, nbr, hist, pstate, chunk_rows = build(x, radius, P[p.LIST_RADIUS], contact_reach(P, IP),
+                                                             row_start, nbr, hist, pstate, neck_ij, neck_alive,
+                                                             n_chunks)
             x_ref[:, :] = x
             counters[p.C_REBUILDS] += 1
         soft_weight = soft_weight_at(step + 1, soft_interval)
@@ -225,10 +237,11 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
         bad = -1
         code = p.ST_OK
         for i in range(n):
-            if not fixed[i]:
-                for d in range(3):
-                    v[i, d] += 0.5 * dt * f[i, d] * inv_mass[i]
-                    w[i, d] += 0.5 * dt * tq[i, d] * inv_inertia[i]
+            im = inv_mass[i]
+            ii = inv_inertia[i]
+            for d in range(3):
+                v[i, d] += 0.5 * dt * f[i, d] * im
+                w[i, d] += 0.5 * dt * tq[i, d] * ii
             if use_walls:
                 for d in range(3):
                     lim = box - radius[i]
@@ -236,12 +249,11 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
                         v[i, d] = -v[i, d]
                         counters[p.C_WALLS] += 1
             total = (x[i, 0] + x[i, 1] + x[i, 2] + v[i, 0] + v[i, 1] + v[i, 2] + w[i, 0] + w[i, 1] + w[i, 2])
-            if bad < 0 and not math.isfinite(total):
+            speed2 = v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]
+            # One rarely taken branch: a non-finite sum, or a speed beyond the runaway limit (NaN fails <=).
+            if not (math.isfinite(total) and speed2 <= max_speed2) and bad < 0:
                 bad = i
-                code = p.ST_NONFINITE
-            elif bad < 0 and v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2] > max_speed2:
-                bad = i
-                code = p.ST_RUNAWAY
+                code = p.ST_NONFINITE if not math.isfinite(total) else p.ST_RUNAWAY
         counters[p.C_STEPS] += 1
         if bad < 0 and overlap > MAX_BODY_OVERLAP:
             bad = overlap_i

@@ -16,6 +16,9 @@ from sootdem_cli.engine.jit import KERNEL
 
 BONDED = np.uint8(1)
 TOUCHING = np.uint8(2)
+# The pair's surface gap was below the build's ``near_gap`` (the skin) at the last rebuild: only such pairs
+# can touch before the next one, so a step that evaluates contacts alone skips the others unread.
+NEAR = np.uint8(4)
 
 
 # Most cells along one axis: keeps the linear cell key far from int64 overflow whatever the extent.
@@ -142,9 +145,24 @@ def _chunks(row_start, n_chunks):
     return bounds
 
 
+@njit(**KERNEL, parallel=True)
+def _mark_near(x, radius, row_start, nbr, near_gap, state):
+    n = row_start.shape[0] - 1
+    for i in prange(n):
+        for s in range(row_start[i], row_start[i + 1]):
+            j = nbr[s]
+            dx = x[i, 0] - x[j, 0]
+            dy = x[i, 1] - x[j, 1]
+            dz = x[i, 2] - x[j, 2]
+            reach = radius[i] + radius[j] + near_gap
+            if dx * dx + dy * dy + dz * dz < reach * reach:
+                state[s] |= NEAR
+
+
 @njit(**KERNEL)
-def build(x, radius_list, old_start, old_nbr, old_hist, old_state, neck_ij, neck_alive, n_chunks):
-    """A new half list of every pair closer than ``radius_list`` (centre distance), history carried over.
+def build(x, radius, radius_list, near_gap, old_start, old_nbr, old_hist, old_state, neck_ij, neck_alive, n_chunks):
+    """A new half list of every pair closer than ``radius_list`` (centre distance), history carried over;
+    pairs whose surface gap is below ``near_gap`` are marked NEAR (inf marks every pair).
 
     Returns (row_start, nbr, hist, state, chunk_rows).
     """
@@ -176,6 +194,7 @@ def build(x, radius_list, old_start, old_nbr, old_hist, old_state, neck_ij, neck
             s = find_slot(row_start, nbr, neck_ij[k, 0], neck_ij[k, 1])
             if s >= 0:
                 state[s] |= BONDED
+    _mark_near(x, radius, row_start, nbr, near_gap, state)
     return row_start, nbr, hist, state, _chunks(row_start, n_chunks)
 
 

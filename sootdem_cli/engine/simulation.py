@@ -11,7 +11,7 @@ import numpy as np
 from sootdem_cli.engine import neighbors
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.energy import STORED_NAMES, neck_energies, stored_energies
-from sootdem_cli.engine.loop import advance, evaluate_forces, soft_weight_at
+from sootdem_cli.engine.loop import advance, contact_reach, evaluate_forces, soft_weight_at
 from sootdem_cli.engine.state import EngineState
 from sootdem_cli.errors import RunError
 
@@ -55,7 +55,7 @@ class Simulation:
     def _rebuild(self):
         s = self.state
         (s.row_start, s.nbr, s.hist, s.pstate, s.chunk_rows) = neighbors.build(
-            s.x, s.P[p.LIST_RADIUS], s.row_start, s.nbr, s.hist, s.pstate, s.neck_ij, s.neck_alive,
+            s.x, s.radius, s.P[p.LIST_RADIUS], contact_reach(s.P, s.IP), s.row_start, s.nbr, s.hist, s.pstate, s.neck_ij, s.neck_alive,
             self.threads)
         s.x_ref[:] = s.x
 
@@ -75,7 +75,7 @@ class Simulation:
         t0 = time.perf_counter()
         (s.row_start, s.nbr, s.hist, s.pstate, s.chunk_rows) = advance(
             n_steps, self.step, self.use_parallel, s.x, s.v, s.w, s.vp, s.wp, s.f, s.tq, s.radius, s.inv_mass, s.inv_inertia,
-            s.fixed, s.x_ref, s.row_start, s.nbr, s.hist, s.pstate, s.chunk_rows, s.neck_ij, s.neck_hist,
+            s.x_ref, s.row_start, s.nbr, s.hist, s.pstate, s.chunk_rows, s.neck_ij, s.neck_hist,
             s.neck_alive, s.neck_strength, s.neck_break_step, s.neck_break_mode, s.neck_chunks, s.sub_tris,
             s.tip_tris, s.body_hist, s.body_touch, s.tip_state, s.record, s.record_n, s.P, s.IP, s.ledger,
             s.counters, s.fbuf, s.tqbuf, s.acc, s.cnt, s.status)
