@@ -299,24 +299,30 @@ def sphere_geometry(x, P, IP, t):
     return out
 
 
-@njit(**KERNEL)
+# Inlined into the time loop: a call to a compiled function increments and decrements the reference count
+# of every array it passes on (an atomic operation each); at 150 primaries the two call levels above the
+# kernels cost 1.3 us a step, as much as integrating the primaries. (Calls with more than 30 arguments cannot
+# be inlined, hence the argument tuples of evaluate_forces.)
+@njit(**KERNEL, inline="always")
 def forces_serial(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive, sub_tris,
-                  tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, fbuf, tqbuf, chunk_rows,
-                  neck_chunks, acc, cnt):
+                  tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, acc, cnt):
     n = x.shape[0]
     flags = IP[p.FLAGS]
     f[:, :] = 0.0
     tq[:, :] = 0.0
-    pair_rows(0, n, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt, soft_weight, f, tq, acc[0],
-              cnt[0])
+    acc0 = acc[0]
+    cnt0 = cnt[0]
+    pair_rows(0, n, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt, soft_weight, f, tq, acc0,
+              cnt0)
     if (flags & p.EFF_NECK) != 0:
         neck_range(0, neck_ij.shape[0], x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P,
-                   (flags & p.LAGGED_DASHPOTS) != 0, dt, f, tq, acc[0], cnt[0])
-    sphere = sphere_geometry(x, P, IP, t) if (flags & p.EFF_SPHERE) != 0 else _NO_SPHERE
-    unary_range(0, n, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, body_touch, tip_state, sphere, P, IP, dt,
-                f, tq, acc[0], cnt[0])
+                   (flags & p.LAGGED_DASHPOTS) != 0, dt, f, tq, acc0, cnt0)
+    if (flags & (p.EFF_SUBSTRATE | p.EFF_TIP | p.EFF_SPHERE)) != 0:
+        sphere = sphere_geometry(x, P, IP, t) if (flags & p.EFF_SPHERE) != 0 else _NO_SPHERE
+        unary_range(0, n, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, body_touch, tip_state, sphere, P,
+                    IP, dt, f, tq, acc0, cnt0)
     if (flags & p.EFF_APPLIED) != 0:
-        applied_force(x, vp, P, IP, f, acc[0], cnt[0])
+        applied_force(x, vp, P, IP, f, acc0, cnt0)
 
 
 @njit(**KERNEL, parallel=True)

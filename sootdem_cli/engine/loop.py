@@ -64,27 +64,30 @@ def soft_weight_at(step, interval):
     return float(interval) if step % interval == 0 else 0.0
 
 
-@njit(**KERNEL)
+@njit(**KERNEL, inline="always")
 def evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive,
-                    sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, fbuf, tqbuf,
-                    chunk_rows, neck_chunks, acc, cnt, ledger, counters, weight):
+                    sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, split,
+                    books, weight):
     """Forces at the current state; ``dt`` advances the springs (0 for the evaluation before the first step),
-    ``soft_weight`` multiplies the soft pair forces (see soft_weight_at).
+    ``soft_weight`` multiplies the soft pair forces (see soft_weight_at). ``split`` = (fbuf, tqbuf,
+    chunk_rows, neck_chunks), the parallel work split; ``books`` = (acc, cnt, ledger, counters). Inlined
+    (forces.forces_serial says why).
 
     Powers (damping, external work) are integrated with the trapezoid rule that velocity Verlet implies:
     a force acts through two half-kicks, so its power counts dt/2 at the first evaluation (weight 0.5) and dt
     at every step, and the output subtracts the half-kick still to come (params.L_*_POWER).
     """
+    fbuf, tqbuf, chunk_rows, neck_chunks = split
+    acc, cnt, ledger, counters = books
     acc[:, :] = 0.0
     cnt[:, :] = 0
     if use_parallel:
         forces_parallel(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive, sub_tris,
-                        tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, fbuf, tqbuf, chunk_rows,
-                        neck_chunks, acc, cnt)
+                        tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, fbuf, tqbuf,
+                        chunk_rows, neck_chunks, acc, cnt)
     else:
         forces_serial(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive, sub_tris,
-                      tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, fbuf, tqbuf, chunk_rows,
-                      neck_chunks, acc, cnt)
+                      tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, acc, cnt)
     tip_fz = 0.0
     damping = 0.0
     work = 0.0
@@ -193,6 +196,8 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
     status[1] = 0
     status[2] = -1
     status[3] = -1
+    split = (fbuf, tqbuf, chunk_rows, neck_chunks)
+    books = (acc, cnt, ledger, counters)
     for s in range(n_steps):
         step = step0 + s
         t_new = (step + 1) * dt
@@ -229,11 +234,12 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
                                                              n_chunks)
             x_ref[:, :] = x
             counters[p.C_REBUILDS] += 1
+            split = (fbuf, tqbuf, chunk_rows, neck_chunks)
         soft_weight = soft_weight_at(step + 1, soft_interval)
         overlap, overlap_i = evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate,
                                              neck_ij, neck_hist, neck_alive, sub_tris, tip_tris, body_hist,
-                                             body_touch, tip_state, P, IP, t_new, dt, soft_weight, f, tq, fbuf, tqbuf,
-                                             chunk_rows, neck_chunks, acc, cnt, ledger, counters, 1.0)
+                                             body_touch, tip_state, P, IP, t_new, dt, soft_weight, f, tq, split,
+                                             books, 1.0)
         bad = -1
         code = p.ST_OK
         for i in range(n):
@@ -277,8 +283,7 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
                 old_tip = ledger[p.L_TIP_POWER]
                 evaluate_forces(use_parallel, x, v, w, v, w, radius, row_start, nbr, hist, pstate, neck_ij,
                                 neck_hist, neck_alive, sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP,
-                                t_new, 0.0, soft_weight, f, tq, fbuf, tqbuf, chunk_rows, neck_chunks, acc, cnt, ledger,
-                                counters, 0.0)
+                                t_new, 0.0, soft_weight, f, tq, split, books, 0.0)
                 half = 0.5 * dt
                 ledger[p.L_DAMPING] += half * (ledger[p.L_DAMPING_POWER] - old_damp)
                 ledger[p.L_WORK] += half * (ledger[p.L_WORK_POWER] - old_work)

@@ -64,8 +64,8 @@ class Simulation:
         evaluate_forces(self.use_parallel, s.x, s.v, s.w, s.v, s.w, s.radius, s.row_start, s.nbr, s.hist, s.pstate,
                         s.neck_ij, s.neck_hist, s.neck_alive, s.sub_tris, s.tip_tris, s.body_hist, s.body_touch,
                         s.tip_state, s.P, s.IP, self.time, dt_springs, soft_weight_at(self.step, s.IP[p.SOFT_INTERVAL]),
-                        s.f, s.tq, s.fbuf, s.tqbuf, s.chunk_rows,
-                        s.neck_chunks, s.acc, s.cnt, s.ledger, s.counters, 0.5)
+                        s.f, s.tq, (s.fbuf, s.tqbuf, s.chunk_rows, s.neck_chunks), (s.acc, s.cnt, s.ledger, s.counters),
+                        0.5)
 
     def run(self, n_steps: int) -> int:
         """Advance ``n_steps`` steps (fewer if the AFM record is full). Raises RunError on a non-finite state."""

@@ -230,9 +230,10 @@ class ModeRun:
                 t0 = time.perf_counter()
                 done = sim.run(n)
                 elapsed = time.perf_counter() - t0
-                # Aim each compiled chunk at a fixed wall time so Ctrl-C and the progress bar stay responsive.
-                if elapsed > 0:
-                    chunk = int(min(max(chunk * CHUNK_WALL_SECONDS / elapsed, 10), 10_000_000))
+                # Aim each compiled chunk at a fixed wall time so Ctrl-C and the progress bar stay responsive
+                # (from the steps this chunk really ran: one cut short at a dump would inflate the estimate).
+                if elapsed > 0 and done > 0:
+                    chunk = int(min(max(done * CHUNK_WALL_SECONDS / elapsed, 10), 10_000_000))
                 progress.update(sim.step)
                 if done < n:  # the force record is full: nothing more can be recorded
                     self.status = "completed"
