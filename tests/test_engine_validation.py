@@ -409,3 +409,39 @@ def test_contact_steps_skip_only_pairs_that_cannot_touch():
     assert np.abs(skin.state.x[5] - x[5]).max() > R  # the momentum reached the end of the row
     np.testing.assert_array_equal(skin.state.x, every.state.x)
     np.testing.assert_array_equal(skin.state.v, every.state.v)
+
+
+def test_parallel_path_matches_the_serial_one():
+    """Above PARALLEL_MIN_PARTICLES the engine splits the work into per-thread chunks (forces into private
+    buffers, integration and state checks by ranges): the same run on one and on two threads agrees to
+    round-off (the force sums are added in another order) and evaluates exactly the same kernels."""
+    import numba
+
+    from sootdem_cli.engine.simulation import PARALLEL_MIN_PARTICLES
+    from sootdem_cli.scene.necks import insert_necks
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("one thread available: no parallel path to compare")
+    rng = np.random.default_rng(3)
+    side = int(np.ceil(PARALLEL_MIN_PARTICLES ** (1 / 3))) + 1
+    grid = np.stack(np.meshgrid(*[np.arange(side)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    x = grid * 2.0 * R
+    necks = insert_necks(x, np.full(len(x), R), 1e-12).necks
+    necks = necks[rng.random(len(necks)) < 0.5]
+    v = rng.normal(0.0, 0.5, x.shape)
+    tables = {"run": {"dt": 2e-14, "r_verlet": 50e-9}, "contact": {}, "neck": {}, "vdw": {}}
+    runs = []
+    for threads in (1, 2):
+        sim = Simulation(make_scene(tables, x, v=v, necks=necks), threads=threads)
+        assert sim.threads == threads and sim.use_parallel == (threads > 1)
+        sim.run(300)
+        runs.append(sim)
+    serial, parallel = runs
+    assert serial.counters() == parallel.counters()
+    assert serial.counters()["contact"] > 0 and serial.counters()["necks"] > 0
+    scale = np.abs(serial.state.x - x).max()
+    assert scale > 1e-12
+    assert np.abs(serial.state.x - parallel.state.x).max() < 1e-9 * scale
+    assert np.abs(serial.state.v - parallel.state.v).max() < 1e-9 * np.abs(serial.state.v).max()
+    e1, e2 = serial.energies(), parallel.energies()
+    assert e2["total"] == pytest.approx(e1["total"], rel=1e-9)

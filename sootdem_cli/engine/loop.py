@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.engine import params as p
@@ -117,6 +117,94 @@ def evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist,
     return overlap, overlap_i
 
 
+@njit(**KERNEL, inline="always")
+def kick_drift(lo, hi, x, v, w, vp, wp, f, tq, inv_mass, inv_inertia, x_ref, dt):
+    """First half-kick and drift of primaries lo..hi-1; returns their largest squared displacement since the
+    last rebuild. Fixed primaries have zero inverse mass and inertia (EngineState): their kicks vanish."""
+    moved2 = 0.0
+    for i in range(lo, hi):
+        im = inv_mass[i]
+        ii = inv_inertia[i]
+        m2 = 0.0
+        for d in range(3):
+            dv = 0.5 * dt * f[i, d] * im
+            dw = 0.5 * dt * tq[i, d] * ii
+            vh = v[i, d] + dv
+            wh = w[i, d] + dw
+            v[i, d] = vh
+            w[i, d] = wh
+            xn = x[i, d] + vh * dt
+            x[i, d] = xn
+            # The velocity predicted at the end of the step: the dashpots' power (and, unless they are
+            # lagged, their force) uses it.
+            vp[i, d] = vh + dv
+            wp[i, d] = wh + dw
+            dd = xn - x_ref[i, d]
+            m2 += dd * dd
+        moved2 = max(moved2, m2)
+    return moved2
+
+
+@njit(**KERNEL, inline="always")
+def kick_check(lo, hi, x, v, w, f, tq, radius, inv_mass, inv_inertia, dt, use_walls, box, max_speed2):
+    """Second half-kick of primaries lo..hi-1, box walls, and the state check. Returns (first primary whose
+    state is not finite or that ran away, or -1; its status code; wall bounces)."""
+    bad = -1
+    code = p.ST_OK
+    walls = 0
+    for i in range(lo, hi):
+        im = inv_mass[i]
+        ii = inv_inertia[i]
+        for d in range(3):
+            v[i, d] += 0.5 * dt * f[i, d] * im
+            w[i, d] += 0.5 * dt * tq[i, d] * ii
+        if use_walls:
+            for d in range(3):
+                lim = box - radius[i]
+                if (x[i, d] > lim and v[i, d] > 0.0) or (x[i, d] < -lim and v[i, d] < 0.0):
+                    v[i, d] = -v[i, d]
+                    walls += 1
+        total = (x[i, 0] + x[i, 1] + x[i, 2] + v[i, 0] + v[i, 1] + v[i, 2] + w[i, 0] + w[i, 1] + w[i, 2])
+        speed2 = v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]
+        # One rarely taken branch: a non-finite sum, or a speed beyond the runaway limit (NaN fails <=).
+        if not (math.isfinite(total) and speed2 <= max_speed2) and bad < 0:
+            bad = i
+            code = p.ST_NONFINITE if not math.isfinite(total) else p.ST_RUNAWAY
+    return bad, code, walls
+
+
+@njit(**KERNEL, parallel=True)
+def kick_drift_parallel(n_chunks, x, v, w, vp, wp, f, tq, inv_mass, inv_inertia, x_ref, dt):
+    n = x.shape[0]
+    moved = np.zeros(n_chunks)
+    for c in prange(n_chunks):
+        moved[c] = kick_drift((n * c) // n_chunks, (n * (c + 1)) // n_chunks, x, v, w, vp, wp, f, tq, inv_mass,
+                              inv_inertia, x_ref, dt)
+    return moved.max()
+
+
+@njit(**KERNEL, parallel=True)
+def kick_check_parallel(n_chunks, x, v, w, f, tq, radius, inv_mass, inv_inertia, dt, use_walls, box, max_speed2):
+    n = x.shape[0]
+    found = np.full((n_chunks, 3), -1, np.int64)
+    for c in prange(n_chunks):
+        bad, code, walls = kick_check((n * c) // n_chunks, (n * (c + 1)) // n_chunks, x, v, w, f, tq, radius,
+                                      inv_mass, inv_inertia, dt, use_walls, box, max_speed2)
+        found[c, 0] = bad
+        found[c, 1] = code
+        found[c, 2] = walls
+    walls = 0
+    bad = -1
+    code = p.ST_OK
+    for c in range(n_chunks):
+        walls += found[c, 2]
+        # Chunks are in primary order: the first one that found a bad primary has the lowest index.
+        if bad < 0 and found[c, 0] >= 0:
+            bad = found[c, 0]
+            code = found[c, 1]
+    return bad, code, walls
+
+
 @njit(**KERNEL)
 def break_necks(step, x, radius, neck_ij, neck_hist, neck_alive, neck_strength, neck_break_step, neck_break_mode,
                 row_start, nbr, pstate, hist, P, IP, ledger):
@@ -201,28 +289,10 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
     for s in range(n_steps):
         step = step0 + s
         t_new = (step + 1) * dt
-        moved2 = 0.0
-        # Fixed primaries have zero inverse mass and inertia (EngineState): their kicks vanish, no branch.
-        for i in range(n):
-            im = inv_mass[i]
-            ii = inv_inertia[i]
-            m2 = 0.0
-            for d in range(3):
-                dv = 0.5 * dt * f[i, d] * im
-                dw = 0.5 * dt * tq[i, d] * ii
-                vh = v[i, d] + dv
-                wh = w[i, d] + dw
-                v[i, d] = vh
-                w[i, d] = wh
-                xn = x[i, d] + vh * dt
-                x[i, d] = xn
-                # The velocity predicted at the end of the step: the dashpots' power (and, unless they are
-                # lagged, their force) uses it.
-                vp[i, d] = vh + dv
-                wp[i, d] = wh + dw
-                dd = xn - x_ref[i, d]
-                m2 += dd * dd
-            moved2 = max(moved2, m2)
+        if use_parallel:
+            moved2 = kick_drift_parallel(n_chunks, x, v, w, vp, wp, f, tq, inv_mass, inv_inertia, x_ref, dt)
+        else:
+            moved2 = kick_drift(0, n, x, v, w, vp, wp, f, tq, inv_mass, inv_inertia, x_ref, dt)
         if use_tip:
             tip_state[p.TS_OFFSET] = tip_offset(P, t_new)
             # The dashpots see the half-step velocity of the primaries; the tip's matches it.
@@ -240,26 +310,13 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
                                              neck_ij, neck_hist, neck_alive, sub_tris, tip_tris, body_hist,
                                              body_touch, tip_state, P, IP, t_new, dt, soft_weight, f, tq, split,
                                              books, 1.0)
-        bad = -1
-        code = p.ST_OK
-        for i in range(n):
-            im = inv_mass[i]
-            ii = inv_inertia[i]
-            for d in range(3):
-                v[i, d] += 0.5 * dt * f[i, d] * im
-                w[i, d] += 0.5 * dt * tq[i, d] * ii
-            if use_walls:
-                for d in range(3):
-                    lim = box - radius[i]
-                    if (x[i, d] > lim and v[i, d] > 0.0) or (x[i, d] < -lim and v[i, d] < 0.0):
-                        v[i, d] = -v[i, d]
-                        counters[p.C_WALLS] += 1
-            total = (x[i, 0] + x[i, 1] + x[i, 2] + v[i, 0] + v[i, 1] + v[i, 2] + w[i, 0] + w[i, 1] + w[i, 2])
-            speed2 = v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]
-            # One rarely taken branch: a non-finite sum, or a speed beyond the runaway limit (NaN fails <=).
-            if not (math.isfinite(total) and speed2 <= max_speed2) and bad < 0:
-                bad = i
-                code = p.ST_NONFINITE if not math.isfinite(total) else p.ST_RUNAWAY
+        if use_parallel:
+            bad, code, walls = kick_check_parallel(n_chunks, x, v, w, f, tq, radius, inv_mass, inv_inertia, dt,
+                                                   use_walls, box, max_speed2)
+        else:
+            bad, code, walls = kick_check(0, n, x, v, w, f, tq, radius, inv_mass, inv_inertia, dt, use_walls, box,
+                                          max_speed2)
+        counters[p.C_WALLS] += walls
         counters[p.C_STEPS] += 1
         if bad < 0 and overlap > MAX_BODY_OVERLAP:
             bad = overlap_i
