@@ -123,7 +123,7 @@ def main():
         print(f"  exact, {label:<10} {rate / 1e6:7.2f} M particle-steps/s   (C++ reference {REFERENCE[label] / 1e6:.2f} M: "
               f"x{rate / REFERENCE[label]:.1f}; the engine ran {sim.threads} thread(s)); {rate / TARGET:.2f} of the target")
     print("  opt-in approximations (same physics, error measured by `sootdem study`; 2 threads allowed):")
-    for k, table in ((1, 65536), (5, 0), (10, 0), (5, 65536), (10, 65536)):
+    for k, table in ((1, 65536), (5, 0), (10, 0), (20, 0), (10, 65536)):
         rate, sim = throughput(restructure_scene(example_aggregate(), tables=options_tables(k, table)), 2)
         print(f"    run.soft_interval = {k:<3} run.soft_table = {table:<6} {rate / 1e6:7.2f} M particle-steps/s  "
               f"(x{rate / REFERENCE['2 threads']:.1f} the reference; {rate / TARGET:.2f} of the target)")

@@ -21,7 +21,7 @@ REFERENCE_2_THREADS = {"deposition": 3.09e6, "afm": 1.99e6}
 SURFACE = {"A": 1e-19, "h0": 1e-9}
 
 
-def scenes():
+def scenes(soft_interval=1):
     from sootdem_cli.scene.build import make_scene
     from sootdem_cli.scene.geometry import substrate_triangles, tip_triangles
     from sootdem_cli.scene.necks import insert_necks, remove_gaps
@@ -32,7 +32,7 @@ def scenes():
     x = x - x.mean(axis=0)
     x[:, 2] += 1.1 * R - x[:, 2].min()
     necks = insert_necks(x, r, 1e-9).necks
-    base = {"run": {"dt": 5e-14, "r_verlet": 42e-9}, "contact": {}, "neck": {}, "vdw": {"A": 1e-19, "h0": 1e-9},
+    base = {"run": {"dt": 5e-14, "r_verlet": 42e-9, "soft_interval": soft_interval}, "contact": {}, "neck": {}, "vdw": {"A": 1e-19, "h0": 1e-9},
             "substrate": dict(SURFACE)}
     v = np.zeros_like(x)
     v[:, 2] = -1.0
@@ -50,13 +50,18 @@ def scenes():
 
 
 def main():
-    for name, scene in scenes():
-        for threads in (1, 2):
-            rate, sim = throughput(scene, threads, seconds=2.0)
+    print("  target: >= 10x the C++ reference on 2 threads (deposition >= 30.9 M, AFM >= 19.9 M particle-steps/s)")
+    for k in (1, 10, 20):
+        for name, scene in scenes(k):
             ref = REFERENCE_2_THREADS[name]
-            print(f"  {name:<11} {threads} thread(s) allowed, {sim.threads} used: {rate / 1e6:6.2f} M particle-steps/s   "
-                  f"(C++ reference, 2 threads: {ref / 1e6:.2f} M: x{rate / ref:.1f}); "
-                  f"effects: {', '.join(scene.active_effects())}")
+            for threads in ((1, 2) if k == 1 else (2,)):
+                rate, sim = throughput(scene, threads, seconds=2.0)
+                label = "exact" if k == 1 else f"run.soft_interval = {k}"
+                print(f"  {name:<11} {label:<22} {threads} thread(s) allowed, {sim.threads} used: {rate / 1e6:6.2f} M "
+                      f"particle-steps/s (C++ reference, 2 threads: {ref / 1e6:.2f} M: x{rate / ref:.1f}; "
+                      f"{rate / (10 * ref):.2f} of the target)")
+            if k == 1:
+                print(f"  {'':<11} effects: {', '.join(scene.active_effects())}")
 
 
 if __name__ == "__main__":

@@ -186,8 +186,9 @@ def test_bonded_cube_keeps_its_shape_and_moves_its_centre_exactly():
     assert np.linalg.norm(x.mean(0) - com0) == pytest.approx(np.linalg.norm([0, 5 / 3, 5 / 3]) * 1e-7, rel=1e-9)
 
 
-def facet_scene(z0, vz, dt=1e-13, dashpot="predicted", A=0.0, contact=None):
-    tables = {"run": {"dt": dt, "dashpot": dashpot}, "substrate": {"A": A, **(contact or {})}}
+def facet_scene(z0, vz, dt=1e-13, dashpot="predicted", A=0.0, contact=None, soft_interval=1):
+    tables = {"run": {"dt": dt, "dashpot": dashpot, "soft_interval": soft_interval},
+              "substrate": {"A": A, **(contact or {})}}
     tri = np.array([[[-50 * R, -50 * R, 0], [50 * R, -50 * R, 0], [50 * R, 50 * R, 0]],
                     [[50 * R, 50 * R, 0], [-50 * R, 50 * R, 0], [-50 * R, -50 * R, 0]]])
     return Simulation(make_scene(tables, [[0.3 * R, -0.2 * R, z0]], v=[[0.0, 0.0, vz]], substrate_tris=tri))
@@ -215,6 +216,28 @@ def test_sphere_on_substrate_with_vdw_settles_at_the_equilibrium_overlap():
     assert expected == pytest.approx(2.18e-14, rel=1e-2)
     assert delta == pytest.approx(expected, rel=1e-2)
     assert abs(sim.state.v[0, 2]) < 1e-6
+
+
+def test_multiple_time_stepping_of_the_substrate_attraction():
+    """run.soft_interval = 10: the surface van der Waals force acts as a 10-fold impulse every 10th step, the
+    contact every step. A primary released 6 nm above the substrate is pulled down and settles at the same
+    equilibrium overlap as with every-step forces (measured: 4e-5 m/s left at the end, against up to 5.6e-3 m/s
+    for one impulse); while it is beyond the skin, the contact-only steps skip it."""
+    from sootdem_cli.engine.kernels.facets import surface_hamaker_force
+
+    A = 1e-19
+    expected = surface_hamaker_force(0.0, R, A, 1e-9) / 1e4
+    settled = {}
+    for k in (1, 10):
+        sim = facet_scene(R + 6e-9, 0.0, dt=5e-14, dashpot="lagged", A=A, soft_interval=k)
+        sim.run(200000)
+        settled[k] = R - sim.state.x[0, 2]
+        assert settled[k] == pytest.approx(expected, rel=1e-2)
+        # At rest the impulses keep it trembling, within one impulse k dt F / m (5.6e-3 m/s at k = 10).
+        assert abs(sim.state.v[0, 2]) < (1e-5 if k == 1 else k * 5e-14 * 1e4 * expected / M)
+        if k > 1:
+            assert sim.counters()["substrate"] < 200000
+    assert settled[10] == pytest.approx(settled[1], rel=1e-3)
 
 
 def test_absent_effects_are_never_evaluated():

@@ -240,9 +240,10 @@ _RUN = _table("run", "time integration, dumps, neighbour lists", [
           "(0 = no limit)", GE0),
     _int("run", "soft_table", 0, "tabulate the van der Waals + coating pair force at this many points of d^2 "
          "(0 = exact; 65536 gives 9e-7 relative error; equal radii only)", GE0),
-    _int("run", "soft_interval", 1, "multiple time stepping: evaluate the van der Waals and coating pair forces "
-         "every k steps as k-fold impulses (impulse r-RESPA; 1 = every step, exact velocity Verlet). The error "
-         "it costs is measured by `sootdem study` (README, accuracy and cost)", Range(1), unit="steps"),
+    _int("run", "soft_interval", 1, "multiple time stepping: evaluate the soft forces (van der Waals and coating, "
+         "pair and surface) every k steps as k-fold impulses, the contacts and necks every step (impulse "
+         "r-RESPA; 1 = every step, plain velocity Verlet). The error it costs is measured by `sootdem study` "
+         "(README, accuracy and cost)", Range(1), unit="steps"),
     _str("run", "dashpot", "lagged", "velocity the dashpots act on: the half-step one (the reference's "
          "leapfrog, first order, stable for nu dt < 2) or the one predicted at the end of the step "
          "(second order, stable for nu dt < 1)", ("lagged", "predicted")),

@@ -31,6 +31,11 @@ A_TIP_FZ = 6
 A_BODY_OVERLAP = 7     # largest overlap of a primary with a rigid body, relative to its radius
 A_BODY_OVERLAP_I = 8   # ... and that primary
 N_ACC = 10
+# Per-primary state bits of each rigid body (EngineState.body_touch).
+BODY_TOUCHING = np.uint8(1)
+# Within the skin of the substrate at the last rebuild (set by mark_body_near): only such primaries can
+# touch it before the next one. The tip moves on its own, so it has no such bit.
+BODY_NEAR = np.uint8(2)
 # Stands in for the sphere geometry when there is no sphere (a global array: no allocation per step).
 _NO_SPHERE = np.zeros(4)
 
@@ -150,9 +155,27 @@ def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, 
 
 
 @njit(**KERNEL)
+def mark_body_near(x, radius, tris, touch, reach):
+    """Set BODY_NEAR for the primaries whose gap to the (static) body is below ``reach``."""
+    for i in range(x.shape[0]):
+        _, _, _, dist = closest_point_body(x[i, 0], x[i, 1], x[i, 2], tris, 0.0, 0.0, 0.0)
+        if dist - radius[i] < reach:
+            touch[i] |= BODY_NEAR
+        else:
+            touch[i] &= ~BODY_NEAR
+
+
+@njit(**KERNEL)
 def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, base, A, h0, use_vdw, coat_fmax,
-               coat_cut, coat_rate, use_coat, lagged, dt, f, tq, acc, cnt, is_tip):
-    """One rigid body (translated by oz along z, moving at vfz) acting on primaries lo..hi-1."""
+               coat_cut, coat_rate, use_coat, lagged, dt, soft_weight, f, tq, acc, cnt, is_tip):
+    """One rigid body (translated by oz along z, moving at vfz) acting on primaries lo..hi-1.
+
+    Its soft forces (van der Waals, wetted-substrate coating) are multiplied by ``soft_weight`` like the pair
+    ones (0: not evaluated); in a step without them the static substrate skips the primaries not BODY_NEAR.
+    """
+    use_vdw = use_vdw and soft_weight != 0.0
+    use_coat = use_coat and soft_weight != 0.0
+    skip_far = not (use_vdw or use_coat) and not is_tip
     damp = 0.0
     fric = 0.0
     work = 0.0
@@ -161,6 +184,8 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
     tfz = 0.0
     n_eval = 0
     for i in range(lo, hi):
+        if skip_far and (touch[i] & BODY_NEAR) == 0:
+            continue
         qx, qy, qz, dist = closest_point_body(x[i, 0], x[i, 1], x[i, 2], tris, 0.0, 0.0, oz)
         r = radius[i]
         nx, ny, nz = unit_normal(x[i, 0] - qx, x[i, 1] - qy, x[i, 2] - qz, dist)
@@ -176,15 +201,16 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
                                                   vfz, lagged, dt, tq)
             damp += dmp
             fric += frc
-            touch[i] = 1
-        elif touch[i]:
+            touch[i] |= BODY_TOUCHING
+        elif touch[i] & BODY_TOUCHING:
             fric += release_springs(hist, i, P[base + p.K_T], P[base + p.K_R], P[base + p.K_O])
-            touch[i] = 0
+            touch[i] &= ~BODY_TOUCHING
         fa = 0.0
         if use_vdw:
             fa += surface_hamaker_force(dist - r, r, A, h0)
         if use_coat:
             fa += coating_force(dist, coat_fmax, coat_cut, coat_rate)
+        fa *= soft_weight
         fx -= fa * nx
         fy -= fa * ny
         fz -= fa * nz
@@ -242,19 +268,19 @@ def sphere_range(lo, hi, x, v, vp, radius, cx, cy, cz, R, P, lagged, f, acc, cnt
 
 @njit(**KERNEL)
 def unary_range(lo, hi, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, body_touch, tip_state, sphere, P, IP,
-                dt, f, tq, acc, cnt):
+                dt, soft_weight, f, tq, acc, cnt):
     flags = IP[p.FLAGS]
     lagged = (flags & p.LAGGED_DASHPOTS) != 0
     if (flags & p.EFF_SUBSTRATE) != 0:
         body_range(lo, hi, x, v, w, vp, wp, radius, sub_tris, 0.0, 0.0, body_hist[0], body_touch[0], P, p.SUBSTRATE,
                    P[p.SUB_A], P[p.SUB_H0], (flags & p.SUBSTRATE_VDW) != 0, P[p.SCOAT_FMAX], P[p.SCOAT_CUT],
-                   P[p.SCOAT_RATE], (flags & p.EFF_SURF_COAT) != 0, lagged, dt, f, tq, acc, cnt, False)
-        if (flags & p.EFF_SURF_COAT) != 0:
+                   P[p.SCOAT_RATE], (flags & p.EFF_SURF_COAT) != 0, lagged, dt, soft_weight, f, tq, acc, cnt, False)
+        if (flags & p.EFF_SURF_COAT) != 0 and soft_weight != 0.0:
             cnt[p.C_SURF_COAT] += hi - lo
     if (flags & p.EFF_TIP) != 0:
         body_range(lo, hi, x, v, w, vp, wp, radius, tip_tris, tip_state[p.TS_OFFSET], tip_state[p.TS_VZ],
                    body_hist[1], body_touch[1], P, p.TIP, P[p.TIP_A], P[p.TIP_H0], (flags & p.TIP_VDW) != 0,
-                   0.0, 1.0, 1.0, False, lagged, dt, f, tq, acc, cnt, True)
+                   0.0, 1.0, 1.0, False, lagged, dt, soft_weight, f, tq, acc, cnt, True)
     if (flags & p.EFF_SPHERE) != 0:
         sphere_range(lo, hi, x, v, vp, radius, sphere[0], sphere[1], sphere[2], sphere[3], P, lagged, f, acc, cnt)
 
@@ -320,7 +346,7 @@ def forces_serial(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij
     if (flags & (p.EFF_SUBSTRATE | p.EFF_TIP | p.EFF_SPHERE)) != 0:
         sphere = sphere_geometry(x, P, IP, t) if (flags & p.EFF_SPHERE) != 0 else _NO_SPHERE
         unary_range(0, n, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, body_touch, tip_state, sphere, P,
-                    IP, dt, f, tq, acc0, cnt0)
+                    IP, dt, soft_weight, f, tq, acc0, cnt0)
     if (flags & p.EFF_APPLIED) != 0:
         applied_force(x, vp, P, IP, f, acc0, cnt0)
 
@@ -358,6 +384,6 @@ def forces_parallel(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_
             lo = (n * c) // n_chunks
             hi = (n * (c + 1)) // n_chunks
             unary_range(lo, hi, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, body_touch, tip_state, sphere,
-                        P, IP, dt, f, tq, acc[c], cnt[c])
+                        P, IP, dt, soft_weight, f, tq, acc[c], cnt[c])
     if (flags & p.EFF_APPLIED) != 0:
         applied_force(x, vp, P, IP, f, acc[0], cnt[0])

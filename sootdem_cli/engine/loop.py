@@ -21,7 +21,7 @@ from numba import njit, prange
 from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.forces import (A_BODY_OVERLAP, A_BODY_OVERLAP_I, A_DAMP, A_FRIC, A_TIP_FZ, A_TIP_WORK,
-                                       A_WORK, forces_parallel, forces_serial)
+                                       A_WORK, forces_parallel, forces_serial, mark_body_near)
 
 # A primary pressed into a rigid body (substrate, tip) by more than this fraction of its radius stops the run.
 MAX_BODY_OVERLAP = 0.5
@@ -52,6 +52,19 @@ def contact_reach(P, IP):
 
 
 @njit(**KERNEL)
+def rebuild_lists(x, radius, x_ref, row_start, nbr, hist, pstate, neck_ij, neck_alive, sub_tris, body_touch, P, IP,
+                  n_chunks):
+    """New neighbour list (history carried) and substrate proximity from the current positions, which become
+    the reference of the skin test. Returns the list (row_start, nbr, hist, pstate, chunk_rows)."""
+    reach = contact_reach(P, IP)
+    out = build(x, radius, P[p.LIST_RADIUS], reach, row_start, nbr, hist, pstate, neck_ij, neck_alive, n_chunks)
+    if (IP[p.FLAGS] & p.EFF_SUBSTRATE) != 0:
+        mark_body_near(x, radius, sub_tris, body_touch[0], reach)
+    x_ref[:, :] = x
+    return out
+
+
+@njit(**KERNEL)
 def soft_weight_at(step, interval):
     """Weight of the soft pair forces in the evaluation at time step * dt (multiple time stepping).
 
@@ -65,13 +78,13 @@ def soft_weight_at(step, interval):
 
 
 @njit(**KERNEL, inline="always")
-def evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive,
-                    sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, split,
-                    books, weight):
+def step_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive,
+                sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, split, books,
+                weight):
     """Forces at the current state; ``dt`` advances the springs (0 for the evaluation before the first step),
     ``soft_weight`` multiplies the soft pair forces (see soft_weight_at). ``split`` = (fbuf, tqbuf,
-    chunk_rows, neck_chunks), the parallel work split; ``books`` = (acc, cnt, ledger, counters). Inlined
-    (forces.forces_serial says why).
+    chunk_rows, neck_chunks), the parallel work split; ``books`` = (acc, cnt, ledger, counters). Inlined into
+    the time loop (forces.forces_serial says why); ``evaluate_forces`` is the same as a compiled call.
 
     Powers (damping, external work) are integrated with the trapezoid rule that velocity Verlet implies:
     a force acts through two half-kicks, so its power counts dt/2 at the first evaluation (weight 0.5) and dt
@@ -115,6 +128,17 @@ def evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist,
     # The force the primaries exert on the tip: tension (adhesion pulling the tip down) is negative.
     tip_state[p.TS_F_RAW] = -tip_fz
     return overlap, overlap_i
+
+
+@njit(**KERNEL)
+def evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive,
+                    sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, split,
+                    books, weight):
+    """step_forces as a compiled call: the evaluation before the first step and the one after necks break
+    (rare, so one compiled copy serves them instead of a second inlined one)."""
+    return step_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist,
+                       neck_alive, sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f,
+                       tq, split, books, weight)
 
 
 @njit(**KERNEL, inline="always")
@@ -299,17 +323,15 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
             tip_state[p.TS_VZ] = tip_velocity(P, t_new - 0.5 * dt)
         rebuild = (step + 1) % period == 0 if period > 0 else moved2 > half_skin2
         if rebuild:
-            row_start, nbr, hist, pstate, chunk_rows = build(x, radius, P[p.LIST_RADIUS], contact_reach(P, IP),
-                                                             row_start, nbr, hist, pstate, neck_ij, neck_alive,
-                                                             n_chunks)
-            x_ref[:, :] = x
+            row_start, nbr, hist, pstate, chunk_rows = rebuild_lists(x, radius, x_ref, row_start, nbr, hist, pstate,
+                                                                     neck_ij, neck_alive, sub_tris, body_touch, P, IP,
+                                                                     n_chunks)
             counters[p.C_REBUILDS] += 1
             split = (fbuf, tqbuf, chunk_rows, neck_chunks)
         soft_weight = soft_weight_at(step + 1, soft_interval)
-        overlap, overlap_i = evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate,
-                                             neck_ij, neck_hist, neck_alive, sub_tris, tip_tris, body_hist,
-                                             body_touch, tip_state, P, IP, t_new, dt, soft_weight, f, tq, split,
-                                             books, 1.0)
+        overlap, overlap_i = step_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate,
+                                         neck_ij, neck_hist, neck_alive, sub_tris, tip_tris, body_hist, body_touch,
+                                         tip_state, P, IP, t_new, dt, soft_weight, f, tq, split, books, 1.0)
         if use_parallel:
             bad, code, walls = kick_check_parallel(n_chunks, x, v, w, f, tq, radius, inv_mass, inv_inertia, dt,
                                                    use_walls, box, max_speed2)

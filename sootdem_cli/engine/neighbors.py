@@ -145,10 +145,10 @@ def _chunks(row_start, n_chunks):
     return bounds
 
 
-@njit(**KERNEL, parallel=True)
+@njit(**KERNEL)
 def _mark_near(x, radius, row_start, nbr, near_gap, state):
     n = row_start.shape[0] - 1
-    for i in prange(n):
+    for i in range(n):
         for s in range(row_start[i], row_start[i + 1]):
             j = nbr[s]
             dx = x[i, 0] - x[j, 0]

@@ -8,10 +8,9 @@ import time
 import numba
 import numpy as np
 
-from sootdem_cli.engine import neighbors
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.energy import STORED_NAMES, neck_energies, stored_energies
-from sootdem_cli.engine.loop import advance, contact_reach, evaluate_forces, soft_weight_at
+from sootdem_cli.engine.loop import advance, evaluate_forces, rebuild_lists, soft_weight_at
 from sootdem_cli.engine.state import EngineState
 from sootdem_cli.errors import RunError
 
@@ -54,10 +53,9 @@ class Simulation:
 
     def _rebuild(self):
         s = self.state
-        (s.row_start, s.nbr, s.hist, s.pstate, s.chunk_rows) = neighbors.build(
-            s.x, s.radius, s.P[p.LIST_RADIUS], contact_reach(s.P, s.IP), s.row_start, s.nbr, s.hist, s.pstate, s.neck_ij, s.neck_alive,
-            self.threads)
-        s.x_ref[:] = s.x
+        (s.row_start, s.nbr, s.hist, s.pstate, s.chunk_rows) = rebuild_lists(
+            s.x, s.radius, s.x_ref, s.row_start, s.nbr, s.hist, s.pstate, s.neck_ij, s.neck_alive, s.sub_tris,
+            s.body_touch, s.P, s.IP, self.threads)
 
     def _evaluate(self, dt_springs: float):
         s = self.state
