@@ -222,7 +222,7 @@ def test_multiple_time_stepping_of_the_substrate_attraction():
     """run.soft_interval = 10: the surface van der Waals force acts as a 10-fold impulse every 10th step, the
     contact every step. A primary released 6 nm above the substrate is pulled down and settles at the same
     equilibrium overlap as with every-step forces (measured: 4e-5 m/s left at the end, against up to 5.6e-3 m/s
-    for one impulse); while it is beyond the skin, the contact-only steps skip it."""
+    for one impulse); while it is off the substrate, the contact-only steps skip it."""
     from sootdem_cli.engine.kernels.facets import surface_hamaker_force
 
     A = 1e-19

@@ -31,11 +31,8 @@ A_TIP_FZ = 6
 A_BODY_OVERLAP = 7     # largest overlap of a primary with a rigid body, relative to its radius
 A_BODY_OVERLAP_I = 8   # ... and that primary
 N_ACC = 10
-# Per-primary state bits of each rigid body (EngineState.body_touch).
+# Per-primary state bit of each rigid body (EngineState.body_touch).
 BODY_TOUCHING = np.uint8(1)
-# Within the skin of the substrate at the last rebuild (set by mark_body_near): only such primaries can
-# touch it before the next one. The tip moves on its own, so it has no such bit.
-BODY_NEAR = np.uint8(2)
 # Stands in for the sphere geometry when there is no sphere (a global array: no allocation per step).
 _NO_SPHERE = np.zeros(4)
 
@@ -155,27 +152,28 @@ def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, 
 
 
 @njit(**KERNEL)
-def mark_body_near(x, radius, tris, touch, reach):
-    """Set BODY_NEAR for the primaries whose gap to the (static) body is below ``reach``."""
-    for i in range(x.shape[0]):
-        _, _, _, dist = closest_point_body(x[i, 0], x[i, 1], x[i, 2], tris, 0.0, 0.0, 0.0)
-        if dist - radius[i] < reach:
-            touch[i] |= BODY_NEAR
-        else:
-            touch[i] &= ~BODY_NEAR
-
-
-@njit(**KERNEL)
 def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, base, A, h0, use_vdw, coat_fmax,
                coat_cut, coat_rate, use_coat, lagged, dt, soft_weight, f, tq, acc, cnt, is_tip):
     """One rigid body (translated by oz along z, moving at vfz) acting on primaries lo..hi-1.
 
     Its soft forces (van der Waals, wetted-substrate coating) are multiplied by ``soft_weight`` like the pair
-    ones (0: not evaluated); in a step without them the static substrate skips the primaries not BODY_NEAR.
+    ones (0: not evaluated). A step without them needs only the contacts: primaries farther than their radius
+    from the body's bounding box, and not touching it, cannot touch it and are skipped.
     """
     use_vdw = use_vdw and soft_weight != 0.0
     use_coat = use_coat and soft_weight != 0.0
-    skip_far = not (use_vdw or use_coat) and not is_tip
+    skip_far = not (use_vdw or use_coat)
+    lo0 = lo1 = lo2 = np.inf
+    hi0 = hi1 = hi2 = -np.inf
+    if skip_far:
+        for t in range(tris.shape[0]):
+            for c in range(3):
+                lo0 = min(lo0, tris[t, c, 0])
+                hi0 = max(hi0, tris[t, c, 0])
+                lo1 = min(lo1, tris[t, c, 1])
+                hi1 = max(hi1, tris[t, c, 1])
+                lo2 = min(lo2, tris[t, c, 2] + oz)
+                hi2 = max(hi2, tris[t, c, 2] + oz)
     damp = 0.0
     fric = 0.0
     work = 0.0
@@ -184,8 +182,12 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
     tfz = 0.0
     n_eval = 0
     for i in range(lo, hi):
-        if skip_far and (touch[i] & BODY_NEAR) == 0:
-            continue
+        if skip_far and (touch[i] & BODY_TOUCHING) == 0:
+            ex = max(lo0 - x[i, 0], 0.0, x[i, 0] - hi0)
+            ey = max(lo1 - x[i, 1], 0.0, x[i, 1] - hi1)
+            ez = max(lo2 - x[i, 2], 0.0, x[i, 2] - hi2)
+            if ex * ex + ey * ey + ez * ez >= radius[i] * radius[i]:
+                continue
         qx, qy, qz, dist = closest_point_body(x[i, 0], x[i, 1], x[i, 2], tris, 0.0, 0.0, oz)
         r = radius[i]
         nx, ny, nz = unit_normal(x[i, 0] - qx, x[i, 1] - qy, x[i, 2] - qz, dist)

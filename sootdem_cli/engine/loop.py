@@ -21,7 +21,7 @@ from numba import njit, prange
 from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.forces import (A_BODY_OVERLAP, A_BODY_OVERLAP_I, A_DAMP, A_FRIC, A_TIP_FZ, A_TIP_WORK,
-                                       A_WORK, forces_parallel, forces_serial, mark_body_near)
+                                       A_WORK, forces_parallel, forces_serial)
 
 # A primary pressed into a rigid body (substrate, tip) by more than this fraction of its radius stops the run.
 MAX_BODY_OVERLAP = 0.5
@@ -52,14 +52,11 @@ def contact_reach(P, IP):
 
 
 @njit(**KERNEL)
-def rebuild_lists(x, radius, x_ref, row_start, nbr, hist, pstate, neck_ij, neck_alive, sub_tris, body_touch, P, IP,
-                  n_chunks):
-    """New neighbour list (history carried) and substrate proximity from the current positions, which become
-    the reference of the skin test. Returns the list (row_start, nbr, hist, pstate, chunk_rows)."""
-    reach = contact_reach(P, IP)
-    out = build(x, radius, P[p.LIST_RADIUS], reach, row_start, nbr, hist, pstate, neck_ij, neck_alive, n_chunks)
-    if (IP[p.FLAGS] & p.EFF_SUBSTRATE) != 0:
-        mark_body_near(x, radius, sub_tris, body_touch[0], reach)
+def rebuild_lists(x, radius, x_ref, row_start, nbr, hist, pstate, neck_ij, neck_alive, P, IP, n_chunks):
+    """New neighbour list (history carried) from the current positions, which become the reference of the
+    skin test. Returns the list (row_start, nbr, hist, pstate, chunk_rows)."""
+    out = build(x, radius, P[p.LIST_RADIUS], contact_reach(P, IP), row_start, nbr, hist, pstate, neck_ij, neck_alive,
+                n_chunks)
     x_ref[:, :] = x
     return out
 
@@ -324,8 +321,7 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
         rebuild = (step + 1) % period == 0 if period > 0 else moved2 > half_skin2
         if rebuild:
             row_start, nbr, hist, pstate, chunk_rows = rebuild_lists(x, radius, x_ref, row_start, nbr, hist, pstate,
-                                                                     neck_ij, neck_alive, sub_tris, body_touch, P, IP,
-                                                                     n_chunks)
+                                                                     neck_ij, neck_alive, P, IP, n_chunks)
             counters[p.C_REBUILDS] += 1
             split = (fbuf, tqbuf, chunk_rows, neck_chunks)
         soft_weight = soft_weight_at(step + 1, soft_interval)

@@ -54,8 +54,8 @@ class Simulation:
     def _rebuild(self):
         s = self.state
         (s.row_start, s.nbr, s.hist, s.pstate, s.chunk_rows) = rebuild_lists(
-            s.x, s.radius, s.x_ref, s.row_start, s.nbr, s.hist, s.pstate, s.neck_ij, s.neck_alive, s.sub_tris,
-            s.body_touch, s.P, s.IP, self.threads)
+            s.x, s.radius, s.x_ref, s.row_start, s.nbr, s.hist, s.pstate, s.neck_ij, s.neck_alive, s.P, s.IP,
+            self.threads)
 
     def _evaluate(self, dt_springs: float):
         s = self.state
