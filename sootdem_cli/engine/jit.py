@@ -5,6 +5,10 @@
   reports with the primary and the step, instead of numba's default per-division test that raises
   ZeroDivisionError from compiled code. The test is a branch in every division of the hot kernels; dropping
   it took the neck kernel from 70 to 55 ns per neck with bit-identical results (benchmarks, 2026-12-14).
+- ``fastmath={"contract"}``: a * b + c may be fused into one multiply-add (one rounding instead of two). Only
+  round-off changes (and it gets smaller); every other IEEE rule stays, NaN and inf included, which the
+  non-finite check needs. The neck kernel went from 55 to 45 ns per neck (2026-12-14). Results are reproducible
+  on one machine (resume and ensembles are bit for bit) but not across CPUs with and without FMA units.
 """
 
-KERNEL = {"cache": True, "error_model": "numpy"}
+KERNEL = {"cache": True, "error_model": "numpy", "fastmath": {"contract"}}
