@@ -362,6 +362,14 @@ def test_override_errors(deck_dir):
 
 # --- run-table relations ---------------------------------------------------------------------------------
 
+def test_multiple_time_stepping_refuses_predicted_dashpots(deck_dir):
+    path = write(deck_dir, "d.toml", BASE)
+    err = error_of(path, ["run.soft_interval=5", 'run.dashpot="predicted"'])
+    assert err.key == "run.soft_interval" and "lagged" in err.fix
+    assert load_deck(path, ["run.soft_interval=5"]).get("run", "soft_interval") == 5
+    assert load_deck(path, ['run.dashpot="predicted"']).get("run", "soft_interval") == 1
+
+
 def test_dump_period_converts_to_n_dumps(deck_dir):
     text = BASE.replace("n_dumps = 10", "dump_period = 1000")
     deck = load_deck(write(deck_dir, "d.toml", text))
