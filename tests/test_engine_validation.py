@@ -240,6 +240,29 @@ def test_multiple_time_stepping_of_the_substrate_attraction():
     assert settled[10] == pytest.approx(settled[1], rel=1e-3)
 
 
+def test_tip_force_under_multiple_time_stepping_is_the_force_not_the_impulse():
+    """The force curve records the force the primaries exert on the tip. With run.soft_interval = 5 the tip's
+    van der Waals force is applied as an impulse every 5th step, but the recorded force carries its last
+    evaluated value at every step: a resting tip over a fixed primary reads the same force as without MTS."""
+    from sootdem_cli.scene.geometry import tip_triangles
+
+    x = np.array([[0.0, 0.0, 0.0]])
+    apex = x[0] + [0.0, 0.0, R + 3e-9]
+    readings = {}
+    for k in (1, 5):
+        tables = {"run": {"dt": 5e-14, "soft_interval": k}, "tip": {"A": 1e-18, "v_afm": 0.0}}
+        scene = make_scene(tables, x, fixed=[1], tip_tris=tip_triangles(apex, R))
+        scene.P[p.TIP_Z0] = apex[2]
+        sim = Simulation(scene)
+        forces = []
+        for _ in range(12):
+            sim.run(1)
+            forces.append(sim.state.tip_state[p.TS_F_RAW])
+        readings[k] = np.array(forces)
+    assert readings[1][0] < 0.0  # adhesion pulls the tip down
+    np.testing.assert_allclose(readings[5], readings[1], rtol=1e-12)
+
+
 def test_absent_effects_are_never_evaluated():
     x = np.array([[0.0, 0.0, 0.0], [2.0001 * R, 0.0, 0.0], [0.0, 2.0001 * R, 0.0]])
     sim = Simulation(make_scene({"run": {"dt": 5e-14}, "contact": {}}, x, v=[[1, 0, 0], [0, 0, 0], [0, 0, 0]]))

@@ -25,12 +25,11 @@ A_DAMP = 0
 A_FRIC = 1
 A_WORK = 2
 A_TIP_WORK = 3
-A_TIP_FX = 4
-A_TIP_FY = 5
-A_TIP_FZ = 6
-A_BODY_OVERLAP = 7     # largest overlap of a primary with a rigid body, relative to its radius
-A_BODY_OVERLAP_I = 8   # ... and that primary
-N_ACC = 10
+A_TIP_FZ = 4           # z force of the tip's contacts on the primaries
+A_BODY_OVERLAP = 5     # largest overlap of a primary with a rigid body, relative to its radius
+A_BODY_OVERLAP_I = 6   # ... and that primary
+A_TIP_FZ_SOFT = 7      # z force of the tip's soft forces on the primaries, without the impulse weight
+N_ACC = 8
 # Per-primary state bit of each rigid body (EngineState.body_touch).
 BODY_TOUCHING = np.uint8(1)
 # Stands in for the sphere geometry when there is no sphere (a global array: no allocation per step).
@@ -177,9 +176,8 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
     damp = 0.0
     fric = 0.0
     work = 0.0
-    tfx = 0.0
-    tfy = 0.0
-    tfz = 0.0
+    contact_fz = 0.0
+    soft_fz = 0.0
     n_eval = 0
     for i in range(lo, hi):
         if skip_far and (touch[i] & BODY_TOUCHING) == 0:
@@ -212,6 +210,8 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
             fa += surface_hamaker_force(dist - r, r, A, h0)
         if use_coat:
             fa += coating_force(dist, coat_fmax, coat_cut, coat_rate)
+        contact_fz += fz
+        soft_fz -= fa * nz
         fa *= soft_weight
         fx -= fa * nx
         fy -= fa * ny
@@ -221,17 +221,13 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
         f[i, 2] += fz
         # A moving body does work on the system at the rate (force on the primaries) . (body velocity).
         work += fz * vfz
-        tfx += fx
-        tfy += fy
-        tfz += fz
         n_eval += 1
     acc[A_DAMP] += damp
     acc[A_FRIC] += fric
     if is_tip:
         acc[A_TIP_WORK] += work
-        acc[A_TIP_FX] += tfx
-        acc[A_TIP_FY] += tfy
-        acc[A_TIP_FZ] += tfz
+        acc[A_TIP_FZ] += contact_fz
+        acc[A_TIP_FZ_SOFT] += soft_fz
         cnt[p.C_TIP] += n_eval
     else:
         cnt[p.C_SUBSTRATE] += n_eval

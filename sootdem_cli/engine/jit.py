@@ -1,6 +1,6 @@
 """The compilation options every engine kernel shares: ``@njit(**KERNEL)``.
 
-- ``cache=True``: the machine code is kept on disk between runs (cached start-up ~0.6 s instead of ~45 s).
+- ``cache=True``: the machine code is kept on disk between runs (cached start-up 0.8 s instead of about a minute).
 - ``error_model="numpy"``: a float division by zero gives inf or NaN, which the time loop's non-finite check
   reports with the primary and the step, instead of numba's default per-division test that raises
   ZeroDivisionError from compiled code. The test is a branch in every division of the hot kernels; dropping

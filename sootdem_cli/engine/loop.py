@@ -20,8 +20,8 @@ from numba import njit, prange
 
 from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.engine import params as p
-from sootdem_cli.engine.forces import (A_BODY_OVERLAP, A_BODY_OVERLAP_I, A_DAMP, A_FRIC, A_TIP_FZ, A_TIP_WORK,
-                                       A_WORK, forces_parallel, forces_serial)
+from sootdem_cli.engine.forces import (A_BODY_OVERLAP, A_BODY_OVERLAP_I, A_DAMP, A_FRIC, A_TIP_FZ, A_TIP_FZ_SOFT,
+                                       A_TIP_WORK, A_WORK, forces_parallel, forces_serial)
 
 # A primary pressed into a rigid body (substrate, tip) by more than this fraction of its radius stops the run.
 MAX_BODY_OVERLAP = 0.5
@@ -99,6 +99,7 @@ def step_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pst
         forces_serial(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive, sub_tris,
                       tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, acc, cnt)
     tip_fz = 0.0
+    tip_soft_fz = 0.0
     damping = 0.0
     work = 0.0
     tip_work = 0.0
@@ -113,6 +114,7 @@ def step_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pst
         work += acc[c, A_WORK]
         tip_work += acc[c, A_TIP_WORK]
         tip_fz += acc[c, A_TIP_FZ]
+        tip_soft_fz += acc[c, A_TIP_FZ_SOFT]
         for k in range(cnt.shape[1]):
             counters[k] += cnt[c, k]
     step_dt = weight * P[p.DT]
@@ -122,8 +124,12 @@ def step_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pst
     ledger[p.L_DAMPING_POWER] = damping
     ledger[p.L_WORK_POWER] = work
     ledger[p.L_TIP_POWER] = tip_work
-    # The force the primaries exert on the tip: tension (adhesion pulling the tip down) is negative.
-    tip_state[p.TS_F_RAW] = -tip_fz
+    # The force the primaries exert on the tip: tension (adhesion pulling the tip down) is negative. Its soft
+    # part is that of the last soft evaluation, not the impulse (run.soft_interval): the force curve and its
+    # filter see the force, not the integrator's schedule.
+    if soft_weight != 0.0:
+        tip_state[p.TS_SOFT_FZ] = tip_soft_fz
+    tip_state[p.TS_F_RAW] = -(tip_fz + tip_state[p.TS_SOFT_FZ])
     return overlap, overlap_i
 
 

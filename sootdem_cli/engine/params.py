@@ -116,7 +116,8 @@ LEDGER_NAMES = ("dissipated_damping", "dissipated_friction", "dissipated_fractur
                 "work_tip")
 
 # Tip state vector.
-TS_OFFSET, TS_VZ, TS_F_RAW, TS_F_APP, TS_DF_APP, TS_CANTILEVER_WORK = range(6)
+# TS_SOFT_FZ: z force of the tip's soft forces on the primaries at their last evaluation (no impulse weight).
+TS_OFFSET, TS_VZ, TS_F_RAW, TS_F_APP, TS_DF_APP, TS_CANTILEVER_WORK, TS_SOFT_FZ = range(7)
 N_TS = 8
 
 # Status word returned by a chunk.
