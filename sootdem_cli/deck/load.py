@@ -475,12 +475,12 @@ class _Validator:
                              "n_dumps", f"use at most {n_steps} dumps or a longer t_tot")
         self.derive(tables, "run", "skin", 0.2 * r_part)
         if run.get("soft_interval", 1) > 1 and run.get("dashpot", "lagged") == "predicted":
-            # The predicted end-of-step velocity is extrapolated from the last force, which is off by the soft
-            # impulse at and after an impulse step: predicted dashpots would act on a wrong velocity.
-            raise self.error("run.dashpot = \"predicted\" cannot be combined with run.soft_interval > 1: the "
-                             "velocity predicted at the end of a step does not see the coming soft impulse", "run",
-                             "soft_interval", 'set run.dashpot = "lagged" (the reference\'s dashpots) or '
-                             "run.soft_interval = 1")
+            # The predicted end-of-step velocity takes the coming soft impulse from the soft forces of the last
+            # impulse step (loop.kick_drift): good enough for the ledger, not validated for dashpot forces.
+            raise self.error("run.dashpot = \"predicted\" cannot be combined with run.soft_interval > 1: across a "
+                             "soft impulse the predicted velocity uses the soft forces of the previous impulse, "
+                             "which is not validated for dashpot forces", "run", "soft_interval",
+                             'set run.dashpot = "lagged" (the reference\'s dashpots) or run.soft_interval = 1')
         if "r_verlet" in run and run["r_verlet"] <= 2 * r_part:
             self.warnings.append(f"run.r_verlet = {run['r_verlet']:g} m is not above 2 r_part = {2 * r_part:g} m:"
                                  " touching primaries are never neighbours")

@@ -37,10 +37,10 @@ _NO_SPHERE = np.zeros(4)
 
 
 @njit(**KERNEL)
-def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt, soft_weight, f_out, tq_out,
-              acc, cnt):
-    """Contacts of rows lo..hi-1, and their soft pair forces times ``soft_weight`` (0 skips them: a step
-    between two multiple-time-stepping impulses)."""
+def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt, soft_weight, f_out, fs_out,
+              tq_out, acc, cnt):
+    """Contacts of rows lo..hi-1 into ``f_out``, and, unless ``soft_weight`` is 0 (a step between two
+    multiple-time-stepping impulses), their soft pair forces into ``fs_out``, without the weight."""
     use_contact = (flags & p.EFF_CONTACT) != 0
     use_vdw = soft_weight != 0.0 and (flags & p.EFF_VDW) != 0
     use_coat = soft_weight != 0.0 and (flags & p.EFF_COAT_PAIR) != 0
@@ -86,8 +86,8 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
                 # Beyond contact and saturation the soft forces are one smooth function of d^2: no sqrt.
                 u = (d2 - t_s0) * t_inv
                 k = min(int(u), t_last - 1)
-                fcd = soft_weight * (P[p.N_P + k] + (u - k) * (P[p.N_P + k + 1] - P[p.N_P + k]))
-                add_pair_force(f_out, i, j, -fcd * dx, -fcd * dy, -fcd * dz)
+                fcd = P[p.N_P + k] + (u - k) * (P[p.N_P + k + 1] - P[p.N_P + k])
+                add_pair_force(fs_out, i, j, -fcd * dx, -fcd * dy, -fcd * dz)
                 if d2 < rc_vdw2:
                     n_vdw += 1
                 if d2 < rc_coat2:
@@ -117,8 +117,7 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
                 fc += coating_force(d, fmax, dc, rate)
                 n_coat += 1
             if fc != 0.0:
-                fc *= soft_weight
-                add_pair_force(f_out, i, j, -fc * nx, -fc * ny, -fc * nz)
+                add_pair_force(fs_out, i, j, -fc * nx, -fc * ny, -fc * nz)
     acc[A_DAMP] += damp
     acc[A_FRIC] += fric
     cnt[p.C_CONTACT] += n_contact
@@ -152,11 +151,11 @@ def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, 
 
 @njit(**KERNEL)
 def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, base, A, h0, use_vdw, coat_fmax,
-               coat_cut, coat_rate, use_coat, lagged, dt, soft_weight, f, tq, acc, cnt, is_tip):
+               coat_cut, coat_rate, use_coat, lagged, dt, soft_weight, f, fs, tq, acc, cnt, is_tip):
     """One rigid body (translated by oz along z, moving at vfz) acting on primaries lo..hi-1.
 
-    Its soft forces (van der Waals, wetted-substrate coating) are multiplied by ``soft_weight`` like the pair
-    ones (0: not evaluated). A step without them needs only the contacts: primaries farther than their radius
+    Its soft forces (van der Waals, wetted-substrate coating) go to ``fs`` like the pair ones, unless
+    ``soft_weight`` is 0 (not evaluated). A step without them needs only the contacts: primaries farther than their radius
     from the body's bounding box, and not touching it, cannot touch it and are skipped.
     """
     use_vdw = use_vdw and soft_weight != 0.0
@@ -210,17 +209,16 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
             fa += surface_hamaker_force(dist - r, r, A, h0)
         if use_coat:
             fa += coating_force(dist, coat_fmax, coat_cut, coat_rate)
-        contact_fz += fz
-        soft_fz -= fa * nz
-        fa *= soft_weight
-        fx -= fa * nx
-        fy -= fa * ny
-        fz -= fa * nz
         f[i, 0] += fx
         f[i, 1] += fy
         f[i, 2] += fz
+        fs[i, 0] -= fa * nx
+        fs[i, 1] -= fa * ny
+        fs[i, 2] -= fa * nz
+        contact_fz += fz
+        soft_fz -= fa * nz
         # A moving body does work on the system at the rate (force on the primaries) . (body velocity).
-        work += fz * vfz
+        work += (fz - soft_weight * fa * nz) * vfz
         n_eval += 1
     acc[A_DAMP] += damp
     acc[A_FRIC] += fric
@@ -266,19 +264,20 @@ def sphere_range(lo, hi, x, v, vp, radius, cx, cy, cz, R, P, lagged, f, acc, cnt
 
 @njit(**KERNEL)
 def unary_range(lo, hi, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, body_touch, tip_state, sphere, P, IP,
-                dt, soft_weight, f, tq, acc, cnt):
+                dt, soft_weight, f, fs, tq, acc, cnt):
     flags = IP[p.FLAGS]
     lagged = (flags & p.LAGGED_DASHPOTS) != 0
     if (flags & p.EFF_SUBSTRATE) != 0:
         body_range(lo, hi, x, v, w, vp, wp, radius, sub_tris, 0.0, 0.0, body_hist[0], body_touch[0], P, p.SUBSTRATE,
                    P[p.SUB_A], P[p.SUB_H0], (flags & p.SUBSTRATE_VDW) != 0, P[p.SCOAT_FMAX], P[p.SCOAT_CUT],
-                   P[p.SCOAT_RATE], (flags & p.EFF_SURF_COAT) != 0, lagged, dt, soft_weight, f, tq, acc, cnt, False)
+                   P[p.SCOAT_RATE], (flags & p.EFF_SURF_COAT) != 0, lagged, dt, soft_weight, f, fs, tq, acc, cnt,
+                   False)
         if (flags & p.EFF_SURF_COAT) != 0 and soft_weight != 0.0:
             cnt[p.C_SURF_COAT] += hi - lo
     if (flags & p.EFF_TIP) != 0:
         body_range(lo, hi, x, v, w, vp, wp, radius, tip_tris, tip_state[p.TS_OFFSET], tip_state[p.TS_VZ],
                    body_hist[1], body_touch[1], P, p.TIP, P[p.TIP_A], P[p.TIP_H0], (flags & p.TIP_VDW) != 0,
-                   0.0, 1.0, 1.0, False, lagged, dt, soft_weight, f, tq, acc, cnt, True)
+                   0.0, 1.0, 1.0, False, lagged, dt, soft_weight, f, fs, tq, acc, cnt, True)
     if (flags & p.EFF_SPHERE) != 0:
         sphere_range(lo, hi, x, v, vp, radius, sphere[0], sphere[1], sphere[2], sphere[3], P, lagged, f, acc, cnt)
 
@@ -323,47 +322,63 @@ def sphere_geometry(x, P, IP, t):
     return out
 
 
+@njit(**KERNEL, inline="always")
+def add_soft_forces(lo, hi, soft_weight, f, fs):
+    """The soft forces join the total as an impulse of weight ``soft_weight`` (0: this step has none)."""
+    if soft_weight != 0.0:
+        for i in range(lo, hi):
+            for d in range(3):
+                f[i, d] += soft_weight * fs[i, d]
+
+
 # Inlined into the time loop: a call to a compiled function increments and decrements the reference count
 # of every array it passes on (an atomic operation each); at 150 primaries the two call levels above the
 # kernels cost 1.3 us a step, as much as integrating the primaries. (Calls with more than 30 arguments cannot
 # be inlined, hence the argument tuples of evaluate_forces.)
 @njit(**KERNEL, inline="always")
 def forces_serial(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive, sub_tris,
-                  tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, acc, cnt):
+                  tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, fs, tq, acc, cnt):
     n = x.shape[0]
     flags = IP[p.FLAGS]
     f[:, :] = 0.0
     tq[:, :] = 0.0
+    if soft_weight != 0.0:
+        fs[:, :] = 0.0
     acc0 = acc[0]
     cnt0 = cnt[0]
-    pair_rows(0, n, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt, soft_weight, f, tq, acc0,
-              cnt0)
+    pair_rows(0, n, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt, soft_weight, f, fs, tq,
+              acc0, cnt0)
     if (flags & p.EFF_NECK) != 0:
         neck_range(0, neck_ij.shape[0], x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P,
                    (flags & p.LAGGED_DASHPOTS) != 0, dt, f, tq, acc0, cnt0)
     if (flags & (p.EFF_SUBSTRATE | p.EFF_TIP | p.EFF_SPHERE)) != 0:
         sphere = sphere_geometry(x, P, IP, t) if (flags & p.EFF_SPHERE) != 0 else _NO_SPHERE
         unary_range(0, n, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, body_touch, tip_state, sphere, P,
-                    IP, dt, soft_weight, f, tq, acc0, cnt0)
+                    IP, dt, soft_weight, f, fs, tq, acc0, cnt0)
     if (flags & p.EFF_APPLIED) != 0:
         applied_force(x, vp, P, IP, f, acc0, cnt0)
+    add_soft_forces(0, n, soft_weight, f, fs)
 
 
 @njit(**KERNEL, parallel=True)
 def forces_parallel(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive, sub_tris,
-                    tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, fbuf, tqbuf,
-                    chunk_rows, neck_chunks, acc, cnt):
+                    tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, fs, tq, fbuf, tqbuf,
+                    fsbuf, chunk_rows, neck_chunks, acc, cnt):
     n = x.shape[0]
+    soft = soft_weight != 0.0
     flags = IP[p.FLAGS]
     n_chunks = fbuf.shape[0]
     use_necks = (flags & p.EFF_NECK) != 0
     for c in prange(n_chunks):
         fb = fbuf[c]
         tb = tqbuf[c]
+        sb = fsbuf[c]
         fb[:, :] = 0.0
         tb[:, :] = 0.0
+        if soft:
+            sb[:, :] = 0.0
         pair_rows(chunk_rows[c], chunk_rows[c + 1], x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt,
-                  soft_weight, fb, tb, acc[c], cnt[c])
+                  soft_weight, fb, sb, tb, acc[c], cnt[c])
         if use_necks:
             neck_range(neck_chunks[c], neck_chunks[c + 1], x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P,
                        (flags & p.LAGGED_DASHPOTS) != 0, dt, fb, tb, acc[c], cnt[c])
@@ -371,17 +386,24 @@ def forces_parallel(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_
         for d in range(3):
             sf = 0.0
             st = 0.0
+            ss = 0.0
             for c in range(n_chunks):
                 sf += fbuf[c, i, d]
                 st += tqbuf[c, i, d]
+                ss += fsbuf[c, i, d]
             f[i, d] = sf
             tq[i, d] = st
+            if soft:
+                fs[i, d] = ss
     sphere = sphere_geometry(x, P, IP, t) if (flags & p.EFF_SPHERE) != 0 else _NO_SPHERE
     if (flags & (p.EFF_SUBSTRATE | p.EFF_TIP | p.EFF_SPHERE)) != 0:
         for c in prange(n_chunks):
             lo = (n * c) // n_chunks
             hi = (n * (c + 1)) // n_chunks
             unary_range(lo, hi, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, body_touch, tip_state, sphere,
-                        P, IP, dt, soft_weight, f, tq, acc[c], cnt[c])
+                        P, IP, dt, soft_weight, f, fs, tq, acc[c], cnt[c])
     if (flags & p.EFF_APPLIED) != 0:
         applied_force(x, vp, P, IP, f, acc[0], cnt[0])
+    if soft:
+        for c in prange(n_chunks):
+            add_soft_forces((n * c) // n_chunks, (n * (c + 1)) // n_chunks, soft_weight, f, fs)

@@ -76,28 +76,28 @@ def soft_weight_at(step, interval):
 
 @njit(**KERNEL, inline="always")
 def step_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive,
-                sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, split, books,
-                weight):
+                sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, fs, tq, split,
+                books, weight):
     """Forces at the current state; ``dt`` advances the springs (0 for the evaluation before the first step),
     ``soft_weight`` multiplies the soft pair forces (see soft_weight_at). ``split`` = (fbuf, tqbuf,
-    chunk_rows, neck_chunks), the parallel work split; ``books`` = (acc, cnt, ledger, counters). Inlined into
+    fsbuf, chunk_rows, neck_chunks), the parallel work split; ``books`` = (acc, cnt, ledger, counters). Inlined into
     the time loop (forces.forces_serial says why); ``evaluate_forces`` is the same as a compiled call.
 
     Powers (damping, external work) are integrated with the trapezoid rule that velocity Verlet implies:
     a force acts through two half-kicks, so its power counts dt/2 at the first evaluation (weight 0.5) and dt
     at every step, and the output subtracts the half-kick still to come (params.L_*_POWER).
     """
-    fbuf, tqbuf, chunk_rows, neck_chunks = split
+    fbuf, tqbuf, fsbuf, chunk_rows, neck_chunks = split
     acc, cnt, ledger, counters = books
     acc[:, :] = 0.0
     cnt[:, :] = 0
     if use_parallel:
         forces_parallel(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive, sub_tris,
-                        tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, fbuf, tqbuf,
-                        chunk_rows, neck_chunks, acc, cnt)
+                        tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, fs, tq, fbuf,
+                        tqbuf, fsbuf, chunk_rows, neck_chunks, acc, cnt)
     else:
         forces_serial(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive, sub_tris,
-                      tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, acc, cnt)
+                      tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, fs, tq, acc, cnt)
     tip_fz = 0.0
     tip_soft_fz = 0.0
     damping = 0.0
@@ -135,19 +135,23 @@ def step_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pst
 
 @njit(**KERNEL)
 def evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive,
-                    sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, tq, split,
+                    sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, fs, tq, split,
                     books, weight):
     """step_forces as a compiled call: the evaluation before the first step and the one after necks break
     (rare, so one compiled copy serves them instead of a second inlined one)."""
     return step_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist,
                        neck_alive, sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f,
-                       tq, split, books, weight)
+                       fs, tq, split, books, weight)
 
 
 @njit(**KERNEL, inline="always")
-def kick_drift(lo, hi, x, v, w, vp, wp, f, tq, inv_mass, inv_inertia, x_ref, dt):
+def kick_drift(lo, hi, x, v, w, vp, wp, f, fs, tq, inv_mass, inv_inertia, x_ref, dt, soft_change):
     """First half-kick and drift of primaries lo..hi-1; returns their largest squared displacement since the
-    last rebuild. Fixed primaries have zero inverse mass and inertia (EngineState): their kicks vanish."""
+    last rebuild. Fixed primaries have zero inverse mass and inertia (EngineState): their kicks vanish.
+
+    ``soft_change`` = the soft weight of the coming evaluation minus that of the last one: the predicted
+    end-of-step velocity gets the soft impulse that is coming instead of the one that has been (multiple time
+    stepping; 0 otherwise)."""
     moved2 = 0.0
     for i in range(lo, hi):
         im = inv_mass[i]
@@ -164,7 +168,7 @@ def kick_drift(lo, hi, x, v, w, vp, wp, f, tq, inv_mass, inv_inertia, x_ref, dt)
             x[i, d] = xn
             # The velocity predicted at the end of the step: the dashpots' power (and, unless they are
             # lagged, their force) uses it.
-            vp[i, d] = vh + dv
+            vp[i, d] = vh + dv + 0.5 * dt * soft_change * fs[i, d] * im
             wp[i, d] = wh + dw
             dd = xn - x_ref[i, d]
             m2 += dd * dd
@@ -201,12 +205,12 @@ def kick_check(lo, hi, x, v, w, f, tq, radius, inv_mass, inv_inertia, dt, use_wa
 
 
 @njit(**KERNEL, parallel=True)
-def kick_drift_parallel(n_chunks, x, v, w, vp, wp, f, tq, inv_mass, inv_inertia, x_ref, dt):
+def kick_drift_parallel(n_chunks, x, v, w, vp, wp, f, fs, tq, inv_mass, inv_inertia, x_ref, dt, soft_change):
     n = x.shape[0]
     moved = np.zeros(n_chunks)
     for c in prange(n_chunks):
-        moved[c] = kick_drift((n * c) // n_chunks, (n * (c + 1)) // n_chunks, x, v, w, vp, wp, f, tq, inv_mass,
-                              inv_inertia, x_ref, dt)
+        moved[c] = kick_drift((n * c) // n_chunks, (n * (c + 1)) // n_chunks, x, v, w, vp, wp, f, fs, tq, inv_mass,
+                              inv_inertia, x_ref, dt, soft_change)
     return moved.max()
 
 
@@ -285,10 +289,10 @@ def break_necks(step, x, radius, neck_ij, neck_hist, neck_alive, neck_strength, 
 
 
 @njit(**KERNEL)
-def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_mass, inv_inertia, x_ref,
+def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, fs, tq, radius, inv_mass, inv_inertia, x_ref,
             row_start, nbr, hist, pstate, chunk_rows, neck_ij, neck_hist, neck_alive, neck_strength,
             neck_break_step, neck_break_mode, neck_chunks, sub_tris, tip_tris, body_hist, body_touch, tip_state,
-            record, record_n, P, IP, ledger, counters, fbuf, tqbuf, acc, cnt, status):
+            record, record_n, P, IP, ledger, counters, fbuf, tqbuf, fsbuf, acc, cnt, status):
     """Run ``n_steps`` steps from step ``step0``. Returns the (possibly rebuilt) neighbour list.
 
     ``status`` receives (code, steps done, particle, step) — code ST_OK, or ST_NONFINITE with the first
@@ -311,15 +315,18 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
     status[1] = 0
     status[2] = -1
     status[3] = -1
-    split = (fbuf, tqbuf, chunk_rows, neck_chunks)
+    split = (fbuf, tqbuf, fsbuf, chunk_rows, neck_chunks)
     books = (acc, cnt, ledger, counters)
     for s in range(n_steps):
         step = step0 + s
         t_new = (step + 1) * dt
+        soft_weight = soft_weight_at(step + 1, soft_interval)
+        soft_change = soft_weight - soft_weight_at(step, soft_interval)
         if use_parallel:
-            moved2 = kick_drift_parallel(n_chunks, x, v, w, vp, wp, f, tq, inv_mass, inv_inertia, x_ref, dt)
+            moved2 = kick_drift_parallel(n_chunks, x, v, w, vp, wp, f, fs, tq, inv_mass, inv_inertia, x_ref, dt,
+                                         soft_change)
         else:
-            moved2 = kick_drift(0, n, x, v, w, vp, wp, f, tq, inv_mass, inv_inertia, x_ref, dt)
+            moved2 = kick_drift(0, n, x, v, w, vp, wp, f, fs, tq, inv_mass, inv_inertia, x_ref, dt, soft_change)
         if use_tip:
             tip_state[p.TS_OFFSET] = tip_offset(P, t_new)
             # The dashpots see the half-step velocity of the primaries; the tip's matches it.
@@ -329,11 +336,10 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
             row_start, nbr, hist, pstate, chunk_rows = rebuild_lists(x, radius, x_ref, row_start, nbr, hist, pstate,
                                                                      neck_ij, neck_alive, P, IP, n_chunks)
             counters[p.C_REBUILDS] += 1
-            split = (fbuf, tqbuf, chunk_rows, neck_chunks)
-        soft_weight = soft_weight_at(step + 1, soft_interval)
+            split = (fbuf, tqbuf, fsbuf, chunk_rows, neck_chunks)
         overlap, overlap_i = step_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate,
                                          neck_ij, neck_hist, neck_alive, sub_tris, tip_tris, body_hist, body_touch,
-                                         tip_state, P, IP, t_new, dt, soft_weight, f, tq, split, books, 1.0)
+                                         tip_state, P, IP, t_new, dt, soft_weight, f, fs, tq, split, books, 1.0)
         if use_parallel:
             bad, code, walls = kick_check_parallel(n_chunks, x, v, w, f, tq, radius, inv_mass, inv_inertia, dt,
                                                    use_walls, box, max_speed2)
@@ -364,7 +370,7 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, tq, radius, inv_ma
                 old_tip = ledger[p.L_TIP_POWER]
                 evaluate_forces(use_parallel, x, v, w, v, w, radius, row_start, nbr, hist, pstate, neck_ij,
                                 neck_hist, neck_alive, sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP,
-                                t_new, 0.0, soft_weight, f, tq, split, books, 0.0)
+                                t_new, 0.0, soft_weight, f, fs, tq, split, books, 0.0)
                 half = 0.5 * dt
                 ledger[p.L_DAMPING] += half * (ledger[p.L_DAMPING_POWER] - old_damp)
                 ledger[p.L_WORK] += half * (ledger[p.L_WORK_POWER] - old_work)

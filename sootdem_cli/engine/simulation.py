@@ -62,8 +62,8 @@ class Simulation:
         evaluate_forces(self.use_parallel, s.x, s.v, s.w, s.v, s.w, s.radius, s.row_start, s.nbr, s.hist, s.pstate,
                         s.neck_ij, s.neck_hist, s.neck_alive, s.sub_tris, s.tip_tris, s.body_hist, s.body_touch,
                         s.tip_state, s.P, s.IP, self.time, dt_springs, soft_weight_at(self.step, s.IP[p.SOFT_INTERVAL]),
-                        s.f, s.tq, (s.fbuf, s.tqbuf, s.chunk_rows, s.neck_chunks), (s.acc, s.cnt, s.ledger, s.counters),
-                        0.5)
+                        s.f, s.fs, s.tq, (s.fbuf, s.tqbuf, s.fsbuf, s.chunk_rows, s.neck_chunks),
+                        (s.acc, s.cnt, s.ledger, s.counters), 0.5)
 
     def run(self, n_steps: int) -> int:
         """Advance ``n_steps`` steps (fewer if the AFM record is full). Raises RunError on a non-finite state."""
@@ -72,11 +72,11 @@ class Simulation:
             return 0
         t0 = time.perf_counter()
         (s.row_start, s.nbr, s.hist, s.pstate, s.chunk_rows) = advance(
-            n_steps, self.step, self.use_parallel, s.x, s.v, s.w, s.vp, s.wp, s.f, s.tq, s.radius, s.inv_mass, s.inv_inertia,
+            n_steps, self.step, self.use_parallel, s.x, s.v, s.w, s.vp, s.wp, s.f, s.fs, s.tq, s.radius, s.inv_mass, s.inv_inertia,
             s.x_ref, s.row_start, s.nbr, s.hist, s.pstate, s.chunk_rows, s.neck_ij, s.neck_hist,
             s.neck_alive, s.neck_strength, s.neck_break_step, s.neck_break_mode, s.neck_chunks, s.sub_tris,
             s.tip_tris, s.body_hist, s.body_touch, s.tip_state, s.record, s.record_n, s.P, s.IP, s.ledger,
-            s.counters, s.fbuf, s.tqbuf, s.acc, s.cnt, s.status)
+            s.counters, s.fbuf, s.tqbuf, s.fsbuf, s.acc, s.cnt, s.status)
         self.wall_time += time.perf_counter() - t0
         done = int(s.status[1])
         self.step += done

@@ -24,6 +24,9 @@ class EngineState:
     wp: np.ndarray
     f: np.ndarray
     tq: np.ndarray
+    # Soft forces (van der Waals, coating) of their last evaluation, without the impulse weight: the velocity
+    # predicted across a multiple-time-stepping impulse needs them (loop.kick_drift).
+    fs: np.ndarray
     radius: np.ndarray
     mass: np.ndarray
     inertia: np.ndarray
@@ -56,12 +59,13 @@ class EngineState:
     counters: np.ndarray
     fbuf: np.ndarray
     tqbuf: np.ndarray
+    fsbuf: np.ndarray
     acc: np.ndarray
     cnt: np.ndarray
     status: np.ndarray
 
     # Scratch buffers that are rebuilt, not restored.
-    SCRATCH = ("fbuf", "tqbuf", "acc", "cnt", "status")
+    SCRATCH = ("fbuf", "tqbuf", "fsbuf", "acc", "cnt", "status")
 
     @classmethod
     def from_scene(cls, scene, n_chunks: int) -> "EngineState":
@@ -76,7 +80,7 @@ class EngineState:
         neck_chunks = np.array([(k * c) // n_chunks for c in range(n_chunks + 1)], np.int64)
         row_start, nbr, hist, pstate, chunk_rows = neighbors.empty_list(n, n_chunks)
         return cls(
-            x=scene.x.copy(), v=scene.v.copy(), w=scene.w.copy(), vp=scene.v.copy(), wp=scene.w.copy(), f=np.zeros((n, 3)), tq=np.zeros((n, 3)),
+            x=scene.x.copy(), v=scene.v.copy(), w=scene.w.copy(), vp=scene.v.copy(), wp=scene.w.copy(), f=np.zeros((n, 3)), tq=np.zeros((n, 3)), fs=np.zeros((n, 3)),
             radius=scene.radius.copy(), mass=mass, inertia=inertia,
             inv_mass=np.where(scene.fixed > 0, 0.0, 1.0 / mass), inv_inertia=np.where(scene.fixed > 0, 0.0,
                                                                                        1.0 / inertia),
@@ -91,6 +95,7 @@ class EngineState:
             record_n=np.zeros(1, np.int64), P=scene.P.copy(), IP=scene.IP.copy(),
             ledger=np.zeros(p.N_LEDGER), counters=np.zeros(p.N_COUNTERS, np.int64),
             fbuf=np.zeros((n_chunks, buf_n, 3)), tqbuf=np.zeros((n_chunks, buf_n, 3)),
+            fsbuf=np.zeros((n_chunks, buf_n, 3)),
             acc=np.zeros((n_chunks, N_ACC)), cnt=np.zeros((n_chunks, p.N_COUNTERS), np.int64),
             status=np.zeros(4, np.int64),
         )
