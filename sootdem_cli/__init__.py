@@ -35,3 +35,9 @@ _configure_numba_cache()
 # machine: measured 3x slower than one thread); sootdem only goes parallel for large systems, whose steps
 # are long enough that waking sleeping threads costs nothing measurable.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# ... but a thread that sleeps at once between two parallel regions of the same step takes 100-350 us to wake
+# on this project's machines (measured 2026-12-15), several times a step. Spinning about a millisecond before
+# sleeping (GNU OpenMP honours an explicit spin count under the passive policy) keeps the workers awake inside
+# the time loop and lets them sleep when it ends: 10^4 primaries on 2 threads 4.88 -> 9.06 M particle-steps/s,
+# 10^5 5.99 -> 8.13 M; with a CPU hog on the other core, 4.69 (passive) against 4.56 M (no collapse).
+os.environ.setdefault("GOMP_SPINCOUNT", "1000000")
