@@ -591,18 +591,11 @@ def _combined(rows: list[dict], lad: _Ladder, ref: Setting, cutoff_ref, skin_ref
         return min(cands, key=lambda r: r["wall_s"]) if cands else None
 
     dt_row = fastest(("dt", "dashpot"))
-    list_row = fastest(("skin", "period"))
-    cut_row = fastest(("cutoff",))
-    soft_row = fastest(("soft",))
-    parts = {}
-    if dt_row is not None and dt_row["dt"] > ref.dt:
-        parts["dt"] = dt_row
-    if list_row is not None:
-        parts["list"] = list_row
-    if cut_row is not None:
-        parts["cutoff"] = cut_row
-    if soft_row is not None:
-        parts["soft"] = soft_row
+    parts = {"dt": dt_row} if dt_row is not None and dt_row["dt"] > ref.dt else {}
+    for part, knobs in (("list", ("skin", "period")), ("cutoff", ("cutoff",)), ("soft", ("soft",))):
+        row = fastest(knobs)
+        if row is not None:
+            parts[part] = row
 
     def build(use: tuple[str, ...]) -> Setting:
         dt, dash = (parts["dt"]["dt"], parts["dt"]["dashpot"]) if "dt" in use else (ref.dt, ref.dashpot)

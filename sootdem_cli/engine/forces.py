@@ -323,6 +323,12 @@ def sphere_geometry(x, P, IP, t):
 
 
 @njit(**KERNEL, inline="always")
+def primary_range(n, c, n_chunks):
+    """Primaries lo..hi-1 of chunk c when n primaries are split into n_chunks equal ranges."""
+    return (n * c) // n_chunks, (n * (c + 1)) // n_chunks
+
+
+@njit(**KERNEL, inline="always")
 def add_soft_forces(lo, hi, soft_weight, f, fs):
     """The soft forces join the total as an impulse of weight ``soft_weight`` (0: this step has none)."""
     if soft_weight != 0.0:
@@ -398,12 +404,12 @@ def forces_parallel(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_
     sphere = sphere_geometry(x, P, IP, t) if (flags & p.EFF_SPHERE) != 0 else _NO_SPHERE
     if (flags & (p.EFF_SUBSTRATE | p.EFF_TIP | p.EFF_SPHERE)) != 0:
         for c in prange(n_chunks):
-            lo = (n * c) // n_chunks
-            hi = (n * (c + 1)) // n_chunks
+            lo, hi = primary_range(n, c, n_chunks)
             unary_range(lo, hi, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, body_touch, tip_state, sphere,
                         P, IP, dt, soft_weight, f, fs, tq, acc[c], cnt[c])
     if (flags & p.EFF_APPLIED) != 0:
         applied_force(x, vp, P, IP, f, acc[0], cnt[0])
     if soft:
         for c in prange(n_chunks):
-            add_soft_forces((n * c) // n_chunks, (n * (c + 1)) // n_chunks, soft_weight, f, fs)
+            lo, hi = primary_range(n, c, n_chunks)
+            add_soft_forces(lo, hi, soft_weight, f, fs)

@@ -21,7 +21,7 @@ from numba import njit, prange
 from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.forces import (A_BODY_OVERLAP, A_BODY_OVERLAP_I, A_DAMP, A_FRIC, A_TIP_FZ, A_TIP_FZ_SOFT,
-                                       A_TIP_WORK, A_WORK, forces_parallel, forces_serial)
+                                       A_TIP_WORK, A_WORK, forces_parallel, forces_serial, primary_range)
 
 # A primary pressed into a rigid body (substrate, tip) by more than this fraction of its radius stops the run.
 MAX_BODY_OVERLAP = 0.5
@@ -209,8 +209,8 @@ def kick_drift_parallel(n_chunks, x, v, w, vp, wp, f, fs, tq, inv_mass, inv_iner
     n = x.shape[0]
     moved = np.zeros(n_chunks)
     for c in prange(n_chunks):
-        moved[c] = kick_drift((n * c) // n_chunks, (n * (c + 1)) // n_chunks, x, v, w, vp, wp, f, fs, tq, inv_mass,
-                              inv_inertia, x_ref, dt, soft_change)
+        lo, hi = primary_range(n, c, n_chunks)
+        moved[c] = kick_drift(lo, hi, x, v, w, vp, wp, f, fs, tq, inv_mass, inv_inertia, x_ref, dt, soft_change)
     return moved.max()
 
 
@@ -219,8 +219,9 @@ def kick_check_parallel(n_chunks, x, v, w, f, tq, radius, inv_mass, inv_inertia,
     n = x.shape[0]
     found = np.full((n_chunks, 3), -1, np.int64)
     for c in prange(n_chunks):
-        bad, code, walls = kick_check((n * c) // n_chunks, (n * (c + 1)) // n_chunks, x, v, w, f, tq, radius,
-                                      inv_mass, inv_inertia, dt, use_walls, box, max_speed2)
+        lo, hi = primary_range(n, c, n_chunks)
+        bad, code, walls = kick_check(lo, hi, x, v, w, f, tq, radius, inv_mass, inv_inertia, dt, use_walls, box,
+                                      max_speed2)
         found[c, 0] = bad
         found[c, 1] = code
         found[c, 2] = walls
