@@ -290,6 +290,45 @@ def test_deform_bent_chain_concentrates_shear_at_the_bend(tmp_path, aggregates):
     assert res["load_shear_total_J"] > 5 * res["load_tensile_total_J"]
 
 
+@pytest.mark.physics
+def test_deform_load_energy_of_a_prestressed_oscillating_neck_is_the_loads_alone(tmp_path, aggregates):
+    """A neck inserted across a 0.3 nm gap is prestressed (30 uN) and rings, lightly damped (zeta = 0.04). A
+    2 nN pull switched on while it rings is a step load on a linear oscillator: by superposition the neck's
+    extension is the unloaded ringing plus the step response Delta(t) of the load alone, and the load's own
+    energy is 1/2 k Delta(t)^2, settling to F^2 / (2 k). The twin gives exactly that, although at the end the
+    prestress still holds ~600x, and its cross term with the load ~50x, the load's energy (the signed energy
+    difference the old report used would be all cross term)."""
+    gap, force, k_n = 0.3e-9, 2e-9, 1e5
+    mu = MASS / 2.0
+    zeta = 0.04
+    gamma = 2.0 * zeta * math.sqrt(k_n * mu)
+    x = np.array([[-R - gap / 2, 0.0, 0.0], [R + gap / 2, 0.0, 0.0]])
+    path = aggregates.write("dimer_gap", x)
+    relax, t_tot = 5e-12, 5e-11
+    summary, out = run_mode(tmp_path, "prestressed", "deform", {
+        "run": {"dt": DT / 5, "t_tot": t_tot, "n_dumps": 10}, "aggregate": {"path": path},
+        "neck": {"k_n_bond": k_n, "gamma_n_bond": gamma},
+        "deform": {"applied_force_magnitude": force, "relax_time": relax}})
+    res = summary["results"]
+    assert res["pulled_primaries"] == [0, 1] and res["load_time_s"] == pytest.approx(t_tot - relax)
+    (row,) = neck_rows(out)
+    omega = math.sqrt(k_n / mu)
+    omega_d = omega * math.sqrt(1 - zeta ** 2)
+    t = t_tot - relax
+    delta = force / k_n * (1 - math.exp(-zeta * omega * t) * (math.cos(omega_d * t)
+                                                              + zeta / math.sqrt(1 - zeta ** 2) * math.sin(omega_d * t)))
+    static = force ** 2 / (2 * k_n)
+    assert row["load_tensile_J"] == pytest.approx(0.5 * k_n * delta ** 2, rel=2e-3)
+    assert row["load_tensile_J"] == pytest.approx(static, rel=0.02)
+    assert row["load_shear_J"] < 1e-9 * static
+    # The prestress is still there and still moving: the twin's neck energy and motion dwarf the load's.
+    ringing = res["twin_neck_elastic_J"] + res["twin_kinetic_J"]
+    assert ringing > 100 * static and res["twin_kinetic_J"] > 0
+    signed_difference = (row["energy_tensile_J"] + row["energy_compressive_J"]
+                         - row["twin_tensile_J"] - row["twin_compressive_J"])
+    assert abs(signed_difference - static) > 5 * static
+
+
 # ----------------------------------------------------------------------------------------------------- afm
 
 @pytest.mark.physics

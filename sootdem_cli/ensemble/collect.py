@@ -83,6 +83,7 @@ class Collection:
     files: list[Path] = field(default_factory=list)
     afm: list[dict] | None = None
     restructure: list[dict] | None = None
+    studies: dict = field(default_factory=dict)   # the bundled studies' tables (ensemble/studies.py), by name
     text: str = ""
     notes: list[str] = field(default_factory=list)
 
@@ -105,7 +106,8 @@ class Collection:
             "failed_runs": [{"id": r["run_id"], "error": r.get("error")} for r in self.rows
                             if r["status"] == "failed"],
             "files": [str(p) for p in self.files], "afm_statistics": self.afm,
-            "restructure_statistics": self.restructure, "notes": self.notes,
+            "restructure_statistics": self.restructure, "study_statistics": self.studies,
+            "notes": self.notes,
         })
 
 
@@ -477,6 +479,26 @@ def _plot_restructure(path: Path, series: list[tuple[str, list[dict]]]) -> None:
         fig.savefig(tmp, dpi=120)
 
 
+# --- the bundled studies (inputs/studies/) ---------------------------------------------------------------
+
+def _study_statistics(runs: list[_RunData], is_restructure: bool, folder: Path, plots: bool,
+                      result: Collection) -> list[str]:
+    from sootdem_cli.ensemble import studies
+
+    texts = []
+    if any(studies.is_deform(r) for r in runs):
+        result.studies["deform"], text = studies.deform_statistics(runs, folder, plots, result.files)
+        texts.append(text)
+    if any(studies.is_dem_generate(r) for r in runs):
+        result.studies["generate"], text = studies.generate_statistics(runs, folder, plots, result.files)
+        texts.append(text)
+    if is_restructure:
+        result.studies["restructure"], text = studies.restructure_projections(runs, _frac_necks, folder, plots,
+                                                                               result.files)
+        texts.append(text)
+    return texts
+
+
 # --- entry point ----------------------------------------------------------------------------------------
 
 def collect(sweepdir: str | os.PathLike, *, plots: bool = True) -> Collection:
@@ -502,5 +524,6 @@ def collect(sweepdir: str | os.PathLike, *, plots: bool = True) -> Collection:
     if is_restructure:
         result.restructure, text = _restructure_statistics(runs, group_keys, folder, plots, result.files)
         texts.append(text)
+    texts += _study_statistics(runs, is_restructure, folder, plots, result)
     result.text = "\n".join(texts)
     return result

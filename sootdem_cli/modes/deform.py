@@ -1,12 +1,23 @@
 """deform: push two primaries apart with a constant force and record the neck strain energies it causes
-(reference `mechanics_testing`; the DEM study of the AFM paper, afm_paper_targets.md)."""
+(reference `mechanics_testing`; the DEM study of the AFM paper, afm_paper_targets.md).
+
+What the load causes is measured against an unloaded twin: at the moment the load is switched on, the
+state is copied into a second simulation that is stepped in lockstep without the load. A neck's load-caused
+energy is that of the strain difference, 1/2 k (xi_loaded - xi_twin)^2 for each of its springs, so a neck
+that was prestressed or still oscillating when the load came contributes only what the load added. (The
+signed difference of energies E_loaded - E_before would carry the cross term k xi_prestress xi_load, which is
+larger than the load's own energy wherever the prestress is, and averages to zero only over many periods.)
+"""
 
 from __future__ import annotations
+
+import time
 
 import numpy as np
 from scipy.spatial import ConvexHull
 
 from sootdem_cli.engine import params as p
+from sootdem_cli.engine.simulation import Simulation
 from sootdem_cli.errors import DeckError
 from sootdem_cli.io.atomic import atomic_write_text
 from sootdem_cli.modes.common import deck_tables, load_aggregate, setup_necks
@@ -14,6 +25,7 @@ from sootdem_cli.modes.driver import ModeRun
 from sootdem_cli.scene.build import make_scene
 
 ENERGY_NAMES = ("energy_tensile", "energy_compressive", "energy_tangential", "energy_rolling", "energy_torsional")
+TWIN_PREFIX = "twin__"
 
 
 def farthest_pair(x: np.ndarray) -> tuple[int, int]:
@@ -37,11 +49,89 @@ def neck_table(energies: np.ndarray) -> dict:
     return out
 
 
+def neck_extension(state) -> np.ndarray:
+    """Extension of every neck's normal spring (centre distance minus the two radii; > 0 in tension)."""
+    i, j = state.neck_ij[:, 0], state.neck_ij[:, 1]
+    return np.linalg.norm(state.x[i] - state.x[j], axis=1) - state.radius[i] - state.radius[j]
+
+
+def load_caused_energies(loaded, twin) -> np.ndarray:
+    """Per-neck energies (K, 5), in ENERGY_NAMES order, of the strain the load added: 1/2 k (xi - xi_twin)^2.
+
+    ``loaded`` and ``twin`` are EngineStates of the same scene stepped side by side, with and without the
+    load. The normal part is tensile where the load lengthened the neck, compressive where it shortened it.
+    A neck broken in either is reported as 0 (its spring no longer holds what the load put in).
+    """
+    P = loaded.P
+    d_ext = neck_extension(loaded) - neck_extension(twin)
+    d_hist = loaded.neck_hist - twin.neck_hist
+    out = np.zeros((len(d_ext), 5))
+    e_n = 0.5 * P[p.BOND + p.K_N] * d_ext ** 2
+    out[:, 0] = np.where(d_ext > 0.0, e_n, 0.0)
+    out[:, 1] = np.where(d_ext > 0.0, 0.0, e_n)
+    for m, key in enumerate((p.K_T, p.K_R, p.K_O)):
+        out[:, 2 + m] = 0.5 * P[p.BOND + key] * (d_hist[:, m, :] ** 2).sum(axis=1)
+    out[(loaded.neck_alive == 0) | (twin.neck_alive == 0)] = 0.0
+    return out
+
+
 def concentration(values: np.ndarray) -> float | None:
     """Share of the total held by the two largest values (positive part): 1 = all in two necks."""
-    pos = np.clip(values, 0.0, None)
+    return shares(values)["top2_share"]
+
+
+def shares(values: np.ndarray) -> dict:
+    """How concentrated a per-neck energy is: the shares of the largest and the two largest necks, and the
+    fewest necks that together hold half of the total (positive parts; None where the total is 0)."""
+    pos = np.sort(np.clip(np.asarray(values, dtype=np.float64), 0.0, None))[::-1]
     total = pos.sum()
-    return float(np.sort(pos)[-2:].sum() / total) if total > 0 else None
+    if not total > 0:
+        return {"top1_share": None, "top2_share": None, "necks_for_half": None}
+    cumulative = np.cumsum(pos) / total
+    return {"top1_share": float(pos[0] / total), "top2_share": float(pos[:2].sum() / total),
+            "necks_for_half": int(np.searchsorted(cumulative, 0.5 - 1e-12) + 1)}
+
+
+class TwinnedSimulation(Simulation):
+    """The loaded simulation, carrying from the moment of loading an unloaded twin that every ``run`` advances
+    by the same steps (and whose state travels in the checkpoints)."""
+
+    def __init__(self, scene, threads: int = 0):
+        super().__init__(scene, threads)
+        self.twin: Simulation | None = None
+
+    def start_twin(self):
+        """Copy the present state into the twin (before the load is switched on here)."""
+        twin = Simulation(self.scene, threads=self.threads)
+        twin.restore(self.checkpoint_arrays())
+        self.twin = twin
+
+    def run(self, n_steps: int) -> int:
+        done = super().run(n_steps)
+        if self.twin is not None and done > 0:
+            t0 = time.perf_counter()
+            self.twin.run(done)
+            self.wall_time += time.perf_counter() - t0
+        return done
+
+    def checkpoint_arrays(self) -> dict:
+        arrays = super().checkpoint_arrays()
+        if self.twin is not None:
+            arrays.update({TWIN_PREFIX + k: v for k, v in self.twin.checkpoint_arrays().items()})
+        return arrays
+
+    def restore(self, arrays: dict):
+        super().restore({k: v for k, v in arrays.items() if not k.startswith(TWIN_PREFIX)})
+        own = {k[len(TWIN_PREFIX):]: v for k, v in arrays.items() if k.startswith(TWIN_PREFIX)}
+        if own:
+            self.twin = Simulation(self.scene, threads=self.threads)
+            self.twin.restore(own)
+
+    def load_energies(self) -> np.ndarray:
+        """Load-caused per-neck energies (K, 5); zeros before the load (no twin yet)."""
+        if self.twin is None:
+            return np.zeros((len(self.state.neck_ij), 5))
+        return load_caused_energies(self.state, self.twin.state)
 
 
 class DeformRun(ModeRun):
@@ -77,16 +167,18 @@ class DeformRun(ModeRun):
                            neck_strength=setup.strengths)
         scene.P[p.APPLIED_F] = float(deck.get("deform", "applied_force_magnitude"))
         scene.IP[p.APPLIED_I], scene.IP[p.APPLIED_J] = self.pulled
-        self.relaxed = None
         self.loaded = False
         return scene
+
+    def make_simulation(self, scene, threads):
+        return TwinnedSimulation(scene, threads=threads)
 
     def prepare(self, sim):
         if self.relax_steps == 0:
             self._apply_load(sim)
 
     def _apply_load(self, sim):
-        self.relaxed = sim.neck_energies()
+        sim.start_twin()
         sim.state.IP[p.FLAGS] |= p.EFF_APPLIED
         self.loaded = True
         self.load_step = sim.step
@@ -105,33 +197,46 @@ class DeformRun(ModeRun):
                 return f"at rest: kinetic energy {ke:.3e} J below deform.ke_rest"
         return None
 
+    def observables(self, sim):
+        load = sim.load_energies()
+        twin = sim.twin.energies() if sim.twin is not None else sim.energies()
+        return {"load_tensile_energy": float(load[:, 0].sum()), "load_shear_energy": float(load[:, 2:].sum()),
+                "twin_kinetic_energy": twin["kinetic"], "twin_neck_elastic_energy": twin["neck_elastic"]}
+
     def neck_data(self, sim):
         table = neck_table(sim.neck_energies())
+        load = neck_table(sim.load_energies())
+        table["load_tensile"] = load["energy_tensile"]
+        table["load_compressive"] = load["energy_compressive"]
+        table["load_shear"] = load["energy_shear"]
         return {k: v[sim.state.neck_alive > 0] for k, v in table.items()}
 
     def extra_state(self):
-        return {"loaded": self.loaded, "load_step": getattr(self, "load_step", None),
-                "relaxed": None if self.relaxed is None else self.relaxed.tolist()}
+        return {"loaded": self.loaded, "load_step": getattr(self, "load_step", None)}
 
     def restore_extra_state(self, state):
         self.loaded = state["loaded"]
         self.load_step = state["load_step"]
-        self.relaxed = None if state["relaxed"] is None else np.array(state["relaxed"])
 
     def finish(self, sim):
         s = sim.state
-        final = sim.neck_energies()
-        relaxed = self.relaxed if self.relaxed is not None else np.zeros_like(final)
-        f, r0 = neck_table(final), neck_table(relaxed)
-        d_tensile = f["energy_tensile"] - r0["energy_tensile"]
-        d_shear = f["energy_shear"] - r0["energy_shear"]
-        rows = ["i,j,energy_tensile_J,energy_shear_J,relaxed_tensile_J,relaxed_shear_J,load_tensile_J,load_shear_J,"
-                "energy_compressive_J,energy_tangential_J,energy_rolling_J,energy_torsional_J"]
+        f = neck_table(sim.neck_energies())
+        twin = neck_table(sim.twin.neck_energies() if sim.twin is not None else np.zeros((len(s.neck_ij), 5)))
+        load = neck_table(sim.load_energies())
+        d_tensile, d_shear = load["energy_tensile"], load["energy_shear"]
+        columns = (("energy_tensile_J", f["energy_tensile"]), ("energy_shear_J", f["energy_shear"]),
+                   ("twin_tensile_J", twin["energy_tensile"]), ("twin_compressive_J", twin["energy_compressive"]),
+                   ("twin_shear_J", twin["energy_shear"]),
+                   ("load_tensile_J", d_tensile), ("load_shear_J", d_shear),
+                   ("load_compressive_J", load["energy_compressive"]),
+                   ("load_tangential_J", load["energy_tangential"]), ("load_rolling_J", load["energy_rolling"]),
+                   ("load_torsional_J", load["energy_torsional"]),
+                   ("energy_compressive_J", f["energy_compressive"]), ("energy_tangential_J", f["energy_tangential"]),
+                   ("energy_rolling_J", f["energy_rolling"]), ("energy_torsional_J", f["energy_torsional"]))
+        rows = [",".join(["i", "j", "alive"] + [name for name, _ in columns])]
         for k in range(len(s.neck_ij)):
-            rows.append(",".join([str(int(s.neck_ij[k, 0])), str(int(s.neck_ij[k, 1]))] + [
-                f"{v:.9e}" for v in (f["energy_tensile"][k], f["energy_shear"][k], r0["energy_tensile"][k],
-                                     r0["energy_shear"][k], d_tensile[k], d_shear[k], f["energy_compressive"][k],
-                                     f["energy_tangential"][k], f["energy_rolling"][k], f["energy_torsional"][k])]))
+            rows.append(",".join([str(int(s.neck_ij[k, 0])), str(int(s.neck_ij[k, 1])), str(int(s.neck_alive[k]))]
+                                 + [f"{values[k]:.9e}" for _, values in columns]))
         atomic_write_text(self.outdir / "neck_energies.csv", "\n".join(rows) + "\n")
 
         def largest(values):
@@ -140,12 +245,24 @@ class DeformRun(ModeRun):
             k = int(np.argmax(values))
             return {"neck": [int(s.neck_ij[k, 0]), int(s.neck_ij[k, 1])], "energy_J": float(values[k])}
 
+        tensile_shares, shear_shares = shares(d_tensile), shares(d_shear)
+        twin_energies = sim.twin.energies() if sim.twin is not None else None
         self.results = {
             "pulled_primaries": list(self.pulled), "applied_force_N": float(s.P[p.APPLIED_F]),
-            "relaxed_before_load": self.relaxed is not None and self.relax_steps > 0,
+            "relaxed_before_load": self.loaded and self.relax_steps > 0,
+            "load_time_s": (sim.step - self.load_step) * self.dt if self.loaded else 0.0,
+            "load_method": "unloaded twin stepped in lockstep: 1/2 k (xi - xi_twin)^2 per neck spring",
             "load_tensile_total_J": float(d_tensile.sum()), "load_shear_total_J": float(d_shear.sum()),
+            "load_compressive_total_J": float(load["energy_compressive"].sum()),
+            "shear_to_tensile": float(d_shear.sum() / d_tensile.sum()) if d_tensile.sum() > 0 else None,
             "largest_tensile": largest(d_tensile), "largest_shear": largest(d_shear),
-            "tensile_top2_share": concentration(d_tensile), "shear_top2_share": concentration(d_shear),
+            "tensile_top1_share": tensile_shares["top1_share"], "tensile_top2_share": tensile_shares["top2_share"],
+            "shear_top1_share": shear_shares["top1_share"], "shear_top2_share": shear_shares["top2_share"],
+            "necks_for_half_tensile": tensile_shares["necks_for_half"],
+            "necks_for_half_shear": shear_shares["necks_for_half"],
+            # What the twin removed: the unloaded scene's own neck energy and motion at the end.
+            "twin_neck_elastic_J": None if twin_energies is None else twin_energies["neck_elastic"],
+            "twin_kinetic_J": None if twin_energies is None else twin_energies["kinetic"],
             "necks": {**self.neck_report, "final": int(len(sim.alive_necks()))},
         }
 

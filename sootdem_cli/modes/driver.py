@@ -131,6 +131,10 @@ class ModeRun:
     def build_scene(self):
         raise NotImplementedError
 
+    def make_simulation(self, scene, threads: int) -> Simulation:
+        """The simulation the driver steps (a mode that steps a companion with it returns a subclass)."""
+        return Simulation(scene, threads=threads)
+
     def prepare(self, sim: Simulation):
         """Called once, after the simulation exists and before frame 0 (not on resume)."""
 
@@ -169,7 +173,7 @@ class ModeRun:
         self.messages.extend(check_time_step(scene, self.deck.get("run", "dt_check", "warn"),
                                              file=self.deck.source("run", "dt") or self.deck.path))
         threads = int(self.deck.get("run", "threads", 0) or 0)
-        self.sim = sim = Simulation(scene, threads=threads)
+        self.sim = sim = self.make_simulation(scene, threads)
         self.scene = scene
         if resume:
             self._load_checkpoint(sim)

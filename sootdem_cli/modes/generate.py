@@ -83,11 +83,19 @@ class GenerateRun(ModeRun):
 
     def finish(self, sim):
         s = sim.state
-        sizes = self.cluster_sizes(sim)
+        labels, counts = clusters(s.x, s.radius, self.d_crit)
+        sizes = np.sort(counts)[::-1]
         rg = float(radius_of_gyration(s.x))
+        # A run that ran out of time still has an aggregate worth measuring: its largest cluster (the whole
+        # box's Rg would mix the separate clusters' distances into one meaningless number).
+        largest = labels == int(np.argmax(counts))
+        rg_largest = float(radius_of_gyration(s.x[largest]))
         self.results = {"n_clusters": int(len(sizes)), "largest_cluster": int(sizes[0]),
                         "radius_of_gyration_m": rg, "df_for_k0_1.3": float(fractal_dimension(sim.n, rg, self.r_part,
-                                                                                              1.3))}
+                                                                                              1.3)),
+                        "largest_cluster_radius_of_gyration_m": rg_largest,
+                        "df_largest_cluster_for_k0_1.3": float(fractal_dimension(int(sizes[0]), rg_largest,
+                                                                                 self.r_part, 1.3))}
         if len(sizes) > 1:
             self.status = "incomplete"
             self.messages.append(f"t_tot ran out with {len(sizes)} clusters left (largest {sizes[0]} of {sim.n} "
