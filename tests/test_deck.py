@@ -130,7 +130,7 @@ def test_minimal_deck_fills_defaults(deck_dir):
     assert deck.mode == "restructure" and deck.variant is None
     assert deck.path == deck_dir / "d.toml"
     # Settings tables are created; of the effect tables only the one the deck declares exists.
-    assert set(deck.tables) == {"run", "material", "aggregate", "coating", "restructure", "output"}
+    assert set(deck.tables) == {"run", "material", "aggregate", "coating", "restructure", "output", "model"}
     assert deck.effects == ["coating"]
     assert deck.has("coating") and not deck.has("substrate") and not deck.has("tip")
     assert not deck.has("contact") and not deck.has("neck") and not deck.has("vdw")

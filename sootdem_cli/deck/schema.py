@@ -381,9 +381,35 @@ _OUTPUT = _table("output", "what is written", [
     _int("output", "frames", 1, "write a VTU frame every k-th dump", Range(1)),
 ], required_in=MODES)
 
+# Every behaviour in which sootdem departs from the published code (docs/differences.md), each switchable
+# back to the published one. A switch left out of the deck follows model.physics.
+PHYSICS_CHOICES = ("corrected", "reference")
+MODEL_SWITCHES: dict[str, str] = {
+    "torsion": "torsion springs of contacts, necks and facets: kept on the contact normal (corrected), or "
+               "projected onto the tangent plane and rescaled every step, so that they bend the contact and "
+               "only grow (reference, model.md §3.4 Q1)",
+}
+
+_MODEL = _table("model", "which physics: sootdem's corrected model, or the published code's behaviour", [
+    _str("model", "physics", "corrected", "default of every switch below: sootdem's corrected physics, or the "
+         "published C++ code's behaviour (docs/differences.md lists each difference)", PHYSICS_CHOICES),
+    *[_str("model", name, None, doc + "; default model.physics", PHYSICS_CHOICES)
+      for name, doc in MODEL_SWITCHES.items()],
+], required_in=MODES)
+
+
+def model_behaviour(tables: dict, switch: str) -> str:
+    """"corrected" or "reference": the deck's model.<switch>, else its model.physics, else corrected."""
+    model = tables.get("model") or {}
+    value = model.get(switch)
+    if value is None:
+        value = model.get("physics") or "corrected"
+    return value
+
+
 TABLES: dict[str, Table] = {t.name: t for t in (
     _RUN, _MATERIAL, _AGGREGATE, _CONTACT, _NECK, _VDW, _COATING, _SUBSTRATE, _TIP,
-    _GENERATE, _DEPOSIT, _DEFORM, _AFM, _RESTRUCTURE, _OUTPUT)}
+    _GENERATE, _DEPOSIT, _DEFORM, _AFM, _RESTRUCTURE, _OUTPUT, _MODEL)}
 
 EFFECT_TABLES = tuple(name for name, t in TABLES.items() if t.effect)
 TOP_LEVEL_KEYS = ("mode", "variant", "include")

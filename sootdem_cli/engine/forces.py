@@ -53,7 +53,6 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
     rate = P[p.COAT_RATE]
     rc_coat2 = P[p.COAT_RC] ** 2 if use_coat else -1.0
     cut2 = max(rc_vdw2, rc_coat2)
-    lagged = (flags & p.LAGGED_DASHPOTS) != 0
     use_table = soft and (flags & p.SOFT_TABLE) != 0
     t_s0 = P[p.TABLE_S0]
     t_inv = P[p.TABLE_INV_DS]
@@ -99,7 +98,7 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
                 delta = rsum - d
                 if delta > 0.0:
                     dmp, frc = spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, s, P, p.CONTACT,
-                                           False, lagged, dt, f_out, tq_out)
+                                           False, flags, dt, f_out, tq_out)
                     damp += dmp
                     fric += frc
                     pstate[s] = st | TOUCHING
@@ -126,7 +125,7 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
 
 
 @njit(**KERNEL)
-def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P, lagged, dt, f_out, tq_out, acc,
+def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P, flags, dt, f_out, tq_out, acc,
                cnt):
     """Bonded necks, evaluated whatever the distance of the pair (a neck never leaves a list)."""
     damp = 0.0
@@ -142,7 +141,7 @@ def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, 
         d = math.sqrt(dx * dx + dy * dy + dz * dz)
         nx, ny, nz = unit_normal(dx, dy, dz, d)
         dmp, _ = spring_pair(i, j, nx, ny, nz, radius[i] + radius[j] - d, v, w, vp, wp, radius, neck_hist, k, P,
-                             p.BOND, True, lagged, dt, f_out, tq_out)
+                             p.BOND, True, flags, dt, f_out, tq_out)
         damp += dmp
         n_eval += 1
     acc[A_DAMP] += damp
@@ -151,7 +150,7 @@ def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, 
 
 @njit(**KERNEL)
 def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, base, A, h0, use_vdw, coat_fmax,
-               coat_cut, coat_rate, use_coat, lagged, dt, soft_weight, f, fs, tq, acc, cnt, is_tip):
+               coat_cut, coat_rate, use_coat, flags, dt, soft_weight, f, fs, tq, acc, cnt, is_tip):
     """One rigid body (translated by oz along z, moving at vfz) acting on primaries lo..hi-1.
 
     Its soft forces (van der Waals, wetted-substrate coating) go to ``fs`` like the pair ones, unless
@@ -197,7 +196,7 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
             acc[A_BODY_OVERLAP_I] = i
         if delta > 0.0:
             fx, fy, fz, dmp, frc = spring_surface(i, nx, ny, nz, delta, v, w, vp, wp, radius, hist, P, base,
-                                                  vfz, lagged, dt, tq)
+                                                  vfz, flags, dt, tq)
             damp += dmp
             fric += frc
             touch[i] |= BODY_TOUCHING
@@ -270,14 +269,14 @@ def unary_range(lo, hi, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, 
     if (flags & p.EFF_SUBSTRATE) != 0:
         body_range(lo, hi, x, v, w, vp, wp, radius, sub_tris, 0.0, 0.0, body_hist[0], body_touch[0], P, p.SUBSTRATE,
                    P[p.SUB_A], P[p.SUB_H0], (flags & p.SUBSTRATE_VDW) != 0, P[p.SCOAT_FMAX], P[p.SCOAT_CUT],
-                   P[p.SCOAT_RATE], (flags & p.EFF_SURF_COAT) != 0, lagged, dt, soft_weight, f, fs, tq, acc, cnt,
+                   P[p.SCOAT_RATE], (flags & p.EFF_SURF_COAT) != 0, flags, dt, soft_weight, f, fs, tq, acc, cnt,
                    False)
         if (flags & p.EFF_SURF_COAT) != 0 and soft_weight != 0.0:
             cnt[p.C_SURF_COAT] += hi - lo
     if (flags & p.EFF_TIP) != 0:
         body_range(lo, hi, x, v, w, vp, wp, radius, tip_tris, tip_state[p.TS_OFFSET], tip_state[p.TS_VZ],
                    body_hist[1], body_touch[1], P, p.TIP, P[p.TIP_A], P[p.TIP_H0], (flags & p.TIP_VDW) != 0,
-                   0.0, 1.0, 1.0, False, lagged, dt, soft_weight, f, fs, tq, acc, cnt, True)
+                   0.0, 1.0, 1.0, False, flags, dt, soft_weight, f, fs, tq, acc, cnt, True)
     if (flags & p.EFF_SPHERE) != 0:
         sphere_range(lo, hi, x, v, vp, radius, sphere[0], sphere[1], sphere[2], sphere[3], P, lagged, f, acc, cnt)
 
@@ -356,7 +355,7 @@ def forces_serial(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij
               acc0, cnt0)
     if (flags & p.EFF_NECK) != 0:
         neck_range(0, neck_ij.shape[0], x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P,
-                   (flags & p.LAGGED_DASHPOTS) != 0, dt, f, tq, acc0, cnt0)
+                   flags, dt, f, tq, acc0, cnt0)
     if (flags & (p.EFF_SUBSTRATE | p.EFF_TIP | p.EFF_SPHERE)) != 0:
         sphere = sphere_geometry(x, P, IP, t) if (flags & p.EFF_SPHERE) != 0 else _NO_SPHERE
         unary_range(0, n, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, body_touch, tip_state, sphere, P,
@@ -387,7 +386,7 @@ def forces_parallel(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_
                   soft_weight, fb, sb, tb, acc[c], cnt[c])
         if use_necks:
             neck_range(neck_chunks[c], neck_chunks[c + 1], x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P,
-                       (flags & p.LAGGED_DASHPOTS) != 0, dt, fb, tb, acc[c], cnt[c])
+                       flags, dt, fb, tb, acc[c], cnt[c])
     for i in prange(n):
         for d in range(3):
             sf = 0.0

@@ -91,6 +91,9 @@ TIP_VDW = 1 << 13
 # Dashpots on the half-step velocity (the reference's leapfrog) instead of the predicted end-of-step one.
 LAGGED_DASHPOTS = 1 << 14
 SOFT_TABLE = 1 << 15
+# Behaviour bits of IP[FLAGS]: each brings back one behaviour of the published code ([model], docs/differences.md).
+# Kernels test them at run time, so both behaviours share one compiled engine.
+REF_TORSION = 1 << 16        # torsion spring projected onto the tangent plane and rescaled (model.md §3.4 Q1)
 
 EFFECT_NAMES = {
     EFF_CONTACT: "contact", EFF_NECK: "necks", EFF_VDW: "van der Waals", EFF_COAT_PAIR: "coating (pair)",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sootdem_cli.deck.schema import TABLES
+from sootdem_cli.deck.schema import TABLES, model_behaviour
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.neighbors import list_radius
 from sootdem_cli.scene.scene import Scene, new_parameter_vectors
@@ -113,8 +113,15 @@ def pack_parameters(tables: dict, r_part: float, max_radius: float | None = None
     IP[p.SOFT_INTERVAL] = int(_value(tables, "run", "soft_interval") or 1)
     if run.get("dashpot", "lagged") != "predicted":
         flags |= p.LAGGED_DASHPOTS
+    for switch, bit in REFERENCE_BITS.items():
+        if model_behaviour(tables, switch) == "reference":
+            flags |= bit
     IP[p.FLAGS] = flags
     return P, IP
+
+
+# [model] switch -> the behaviour bit that brings back the published code's behaviour.
+REFERENCE_BITS = {"torsion": p.REF_TORSION}
 
 
 def make_scene(tables: dict, x, radius=None, *, r_part: float = 14e-9, rho: float = 1700.0, v=None, w=None,

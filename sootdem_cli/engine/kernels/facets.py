@@ -134,13 +134,17 @@ def _surface_velocities(i, nx, ny, nz, arm, r, v, w, vfz):
 
 
 @njit(**KERNEL, inline="always")
-def spring_surface(i, nx, ny, nz, delta, v, w, vp, wp, radius, hist, P, base, vfz, lagged, dt, tq_out):
+def spring_surface(i, nx, ny, nz, delta, v, w, vp, wp, radius, hist, P, base, vfz, flags, dt, tq_out):
     """Contact of primary i with a body point moving at (0, 0, vfz); the history slot is the primary's index.
+
+    ``flags`` is IP[FLAGS] (dashpot velocity and behaviour bits, as for spring_pair).
 
     Returns (fx, fy, fz, damping power, friction loss): the force on i (torque goes into tq_out).
     """
     r = radius[i]
     arm = r - delta
+    lagged = (flags & p.LAGGED_DASHPOTS) != 0
+    torsion_on_normal = (flags & p.REF_TORSION) == 0
     (v_app, vtx, vty, vtz, vrx, vry, vrz, vox, voy, voz) = _surface_velocities(i, nx, ny, nz, arm, r, v, w, vfz)
     (w_app, wtx, wty, wtz, wrx, wry, wrz, wox, woy, woz) = _surface_velocities(i, nx, ny, nz, arm, r, vp, wp,
                                                                               vfz)
@@ -157,8 +161,8 @@ def spring_surface(i, nx, ny, nz, delta, v, w, vp, wp, radius, hist, P, base, vf
                                           P[base + p.G_R], P[base + p.MU_R], P[base + p.PHI_R], f_n, dt, False,
                                           True)
     fox, foy, foz, d_o, fr_o = shear_mode(hist, i, 2, nx, ny, nz, vox, voy, voz, uox, uoy, uoz, wox, woy, woz, P[base + p.K_O],
-                                          P[base + p.G_O], P[base + p.MU_O], P[base + p.PHI_O], f_n, dt, True,
-                                          True)
+                                          P[base + p.G_O], P[base + p.MU_O], P[base + p.PHI_O], f_n, dt,
+                                          torsion_on_normal, True)
     tq_out[i, 0] += -arm * (ny * ftz - nz * fty) + arm * (ny * frz - nz * fry) + r * fox
     tq_out[i, 1] += -arm * (nz * ftx - nx * ftz) + arm * (nz * frx - nx * frz) + r * foy
     tq_out[i, 2] += -arm * (nx * fty - ny * ftx) + arm * (nx * fry - ny * frx) + r * foz

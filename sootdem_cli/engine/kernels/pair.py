@@ -139,12 +139,13 @@ def relative_velocities(i, j, nx, ny, nz, a_i, a_j, a_roll, r_eff, v, w):
 
 
 @njit(**KERNEL, inline="always")
-def spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, slot, P, base, bonded, lagged, dt, f_out,
+def spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, slot, P, base, bonded, flags, dt, f_out,
                 tq_out):
     """Normal + tangential + rolling + torsional spring-dashpots between i and j, accumulated into the outputs.
 
     ``v, w`` are the half-step velocities (they advance the springs), ``vp, wp`` the velocities predicted
-    at the end of the step; the dashpots act on the first (``lagged``, the reference) or the second. ``base``
+    at the end of the step; the dashpots act on the first (p.LAGGED_DASHPOTS, the reference) or the second.
+    ``flags`` is IP[FLAGS], whose behaviour bits (p.REF_*) choose the published code's behaviour. ``base``
     selects the parameter block (contact or bond). A bonded pair has no Coulomb limit and acts in tension
     too; a frictional contact exists only while delta > 0 (the caller checks).
     Returns (damping power, friction loss over this step).
@@ -154,6 +155,8 @@ def spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, slot, P, ba
     a_i = ri - 0.5 * delta
     a_j = rj - 0.5 * delta
     r_eff = 2.0 * ri * rj / (ri + rj)
+    lagged = (flags & p.LAGGED_DASHPOTS) != 0
+    torsion_on_normal = (flags & p.REF_TORSION) == 0
     a_roll = r_eff - 0.5 * delta
     (v_app, vtx, vty, vtz, vrx, vry, vrz, vox, voy, voz) = relative_velocities(
         i, j, nx, ny, nz, a_i, a_j, a_roll, r_eff, v, w)
@@ -175,7 +178,7 @@ def spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, slot, P, ba
                                           f_n, dt, False, limited)
     fox, foy, foz, d_o, fr_o = shear_mode(hist, slot, 2, nx, ny, nz, vox, voy, voz, uox, uoy, uoz, wox, woy, woz,
                                           P[base + p.K_O], P[base + p.G_O], P[base + p.MU_O], P[base + p.PHI_O],
-                                          f_n, dt, True, limited)
+                                          f_n, dt, torsion_on_normal, limited)
 
     add_pair_force(f_out, i, j, f_n * nx + ftx, f_n * ny + fty, f_n * nz + ftz)
     # sliding torque -a n x f_t on both; rolling a_roll n x f_r and torsion r_eff f_o, opposite on j
