@@ -18,14 +18,16 @@ from sootdem_cli.ensemble.sweep import expand, load_sweep
 STUDIES = Path(__file__).resolve().parents[1] / "inputs" / "studies"
 
 
-@pytest.mark.parametrize("study, n_runs, mode", [("deform", 10, "deform"), ("restructure", 20, "restructure"),
+@pytest.mark.parametrize("study, n_runs, mode", [("deform", 20, "deform"), ("restructure", 20, "restructure"),
                                                  ("generate", 10, "generate")])
 def test_study_sweep_expands_to_the_full_study(study, n_runs, mode):
     spec = load_sweep(STUDIES / study / "sweep.toml")
     runs = expand(spec)
     assert len(runs) == n_runs
-    assert load_deck(spec.base).get("mode") == mode
+    assert load_deck(spec.base).mode == mode
     assert (STUDIES / study / "README.md").is_file()
+    if study == "deform":
+        assert sorted({r.values["model.torsion"] for r in runs}) == ["corrected", "reference"]
     if study == "restructure":
         assert sorted({r.values["neck.frac_necks"] for r in runs}) == [0.0, 0.25, 0.5, 0.75, 1.0]
         assert len({r.values["aggregate.path"] for r in runs}) == 4
@@ -73,6 +75,7 @@ def test_deform_study_smoke(tmp_path):
     with open(folder / "deform_statistics.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     per_run = [r for r in rows if r["run_id"].startswith("run_")]
+    assert {r["group"] for r in rows} == {"all"}
     assert len(per_run) == 2
     for row in per_run:
         assert float(row["load_tensile_total_J"]) > 0 and float(row["load_shear_total_J"]) > 0

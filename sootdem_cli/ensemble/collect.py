@@ -481,13 +481,13 @@ def _plot_restructure(path: Path, series: list[tuple[str, list[dict]]]) -> None:
 
 # --- the bundled studies (inputs/studies/) ---------------------------------------------------------------
 
-def _study_statistics(runs: list[_RunData], is_restructure: bool, folder: Path, plots: bool,
+def _study_statistics(runs: list[_RunData], keys: list[str], is_restructure: bool, folder: Path, plots: bool,
                       result: Collection) -> list[str]:
     from sootdem_cli.ensemble import studies
 
     texts = []
     if any(studies.is_deform(r) for r in runs):
-        result.studies["deform"], text = studies.deform_statistics(runs, folder, plots, result.files)
+        result.studies["deform"], text = studies.deform_statistics(runs, keys, folder, plots, result.files)
         texts.append(text)
     if any(studies.is_dem_generate(r) for r in runs):
         result.studies["generate"], text = studies.generate_statistics(runs, folder, plots, result.files)
@@ -524,6 +524,6 @@ def collect(sweepdir: str | os.PathLike, *, plots: bool = True) -> Collection:
     if is_restructure:
         result.restructure, text = _restructure_statistics(runs, group_keys, folder, plots, result.files)
         texts.append(text)
-    texts += _study_statistics(runs, is_restructure, folder, plots, result)
+    texts += _study_statistics(runs, group_keys, is_restructure, folder, plots, result)
     result.text = "\n".join(texts)
     return result

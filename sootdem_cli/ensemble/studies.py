@@ -90,15 +90,25 @@ def read_neck_energies(outdir: Path) -> dict[str, np.ndarray]:
     return cols
 
 
-def deform_statistics(runs: list, folder: Path, plots: bool, files: list[Path]) -> tuple[list[dict], str]:
+def _group_of(run, keys: list[str]) -> str:
+    """The run's group: its values of the varied keys other than seed and aggregate ("all" when none)."""
+    from sootdem_cli.ensemble.sweep import short_value
+
+    return ", ".join(f"{k}={short_value(run.values.get(k))}" for k in keys) or "all"
+
+
+def deform_statistics(runs: list, keys: list[str], folder: Path, plots: bool,
+                      files: list[Path]) -> tuple[list[dict], str]:
     ok = [r for r in runs if r.status == "ok" and is_deform(r) and (r.outdir / "neck_energies.csv").is_file()]
-    rows, pooled_t, pooled_s, curves = [], [], [], []
+    rows: list[dict] = []
+    pooled: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     for run in ok:
         res = _results(run)
         necks = read_neck_energies(run.outdir)
         n_initial = (res.get("necks") or {}).get("necks")
         final = (res.get("necks") or {}).get("final")
-        row: dict[str, Any] = {"run_id": run.id, "aggregate": _aggregate_name(run),
+        group = _group_of(run, keys)
+        row: dict[str, Any] = {"group": group, "run_id": run.id, "aggregate": _aggregate_name(run),
                                "n_necks": len(necks.get("load_tensile_J", ())),
                                "necks_broken": (n_initial - final) if isinstance(n_initial, int)
                                and isinstance(final, int) else None}
@@ -106,85 +116,97 @@ def deform_statistics(runs: list, folder: Path, plots: bool, files: list[Path]) 
             if key not in row:
                 row[key] = res.get(key)
         rows.append(row)
-        pooled_t.append(necks["load_tensile_J"])
-        pooled_s.append(necks["load_shear_J"])
-        curves.append((necks["load_tensile_J"], necks["load_shear_J"]))
+        pooled.setdefault(group, []).append((necks["load_tensile_J"], necks["load_shear_J"]))
     summary_rows = []
-    for stat, pick in (("mean", 0), ("std", 1), ("median", 2)):
-        srow: dict[str, Any] = {"run_id": stat, "aggregate": f"{len(rows)} aggregates"}
-        for key in DEFORM_COLUMNS:
-            vals = [r[key] for r in rows if isinstance(r[key], (int, float))]
-            srow[key] = _mean_std_median(vals)[pick]
-        summary_rows.append(srow)
-    columns = ["run_id", "aggregate", *DEFORM_COLUMNS]
+    for group in pooled:
+        members = [r for r in rows if r["group"] == group]
+        for stat, pick in (("mean", 0), ("std", 1), ("median", 2)):
+            srow: dict[str, Any] = {"group": group, "run_id": stat, "aggregate": f"{len(members)} aggregates"}
+            for key in DEFORM_COLUMNS:
+                vals = [r[key] for r in members if isinstance(r[key], (int, float))]
+                srow[key] = _mean_std_median(vals)[pick]
+            summary_rows.append(srow)
+    columns = ["group", "run_id", "aggregate", *DEFORM_COLUMNS]
     _write_csv(folder / "deform_statistics.csv", rows + summary_rows, columns)
 
-    lines = ["### deform: load-caused neck energies (against the unloaded twin), per aggregate",
-             "| aggregate | necks | tensile (J) | shear (J) | shear / tensile | tensile top-1 / top-2 share "
-             "| shear top-1 / top-2 share | necks for half the tensile | necks for half the shear | broken |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for r in rows + summary_rows:
-        name = r["aggregate"] if r["run_id"] not in ("mean", "std", "median") else f"**{r['run_id']}**"
-        lines.append(f"| {name} | {_g(r['n_necks'])} | {_g(r['load_tensile_total_J'])} | "
-                     f"{_g(r['load_shear_total_J'])} | {_g(r['shear_to_tensile'])} | "
-                     f"{_g(r['tensile_top1_share'], '.2f')} / {_g(r['tensile_top2_share'], '.2f')} | "
-                     f"{_g(r['shear_top1_share'], '.2f')} / {_g(r['shear_top2_share'], '.2f')} | "
-                     f"{_g(r['necks_for_half_tensile'])} | {_g(r['necks_for_half_shear'])} | "
-                     f"{_g(r['necks_broken'])} |")
-    lines += ["", "The AFM paper (DEM study): shear concentrates in one or two necks, tension spreads along the "
-                  "chain (no numbers are given; afm_paper_targets.md).", ""]
+    lines = []
+    for group in pooled:
+        lines += [f"### deform: load-caused neck energies (against the unloaded twin), {group}",
+                  "| aggregate | necks | tensile (J) | shear (J) | shear / tensile | tensile top-1 / top-2 share "
+                  "| shear top-1 / top-2 share | necks for half the tensile | necks for half the shear | broken |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
+        for r in [r for r in rows + summary_rows if r["group"] == group]:
+            name = r["aggregate"] if r["run_id"] not in ("mean", "std", "median") else f"**{r['run_id']}**"
+            lines.append(f"| {name} | {_g(r['n_necks'])} | {_g(r['load_tensile_total_J'])} | "
+                         f"{_g(r['load_shear_total_J'])} | {_g(r['shear_to_tensile'])} | "
+                         f"{_g(r['tensile_top1_share'], '.2f')} / {_g(r['tensile_top2_share'], '.2f')} | "
+                         f"{_g(r['shear_top1_share'], '.2f')} / {_g(r['shear_top2_share'], '.2f')} | "
+                         f"{_g(r['necks_for_half_tensile'])} | {_g(r['necks_for_half_shear'])} | "
+                         f"{_g(r['necks_broken'])} |")
+        lines.append("")
+    lines += ["The AFM paper (DEM study): shear concentrates in one or two necks, tension spreads along the "
+              "chain (no numbers are given; afm_paper_targets.md).", ""]
     text = "\n".join(lines)
     atomic_write_text(folder / "deform_table.md", text)
     files += [folder / "deform_statistics.csv", folder / "deform_table.md"]
     if plots and rows:
         path = folder / "plots" / "deform_neck_energy_histograms.png"
-        _plot_deform_histograms(path, np.concatenate(pooled_t), np.concatenate(pooled_s), len(rows))
+        _plot_deform_histograms(path, pooled)
         files.append(path)
         path = folder / "plots" / "deform_cumulative_share.png"
-        _plot_deform_shares(path, curves)
+        _plot_deform_shares(path, pooled)
         files.append(path)
     return rows + summary_rows, text
 
 
-def _plot_deform_histograms(path: Path, tensile: np.ndarray, shear: np.ndarray, n_runs: int) -> None:
+def _plot_deform_histograms(path: Path, pooled: dict[str, list[tuple[np.ndarray, np.ndarray]]]) -> None:
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(10.0, 4.0), layout="constrained")
     axes = fig.subplots(1, 2, sharey=True)
-    positive = np.concatenate([tensile[tensile > 0], shear[shear > 0]])
+    every = [v for runs in pooled.values() for pair in runs for v in pair]
+    positive = np.concatenate([v[v > 0] for v in every]) if every else np.zeros(0)
+    bins = 10
     if positive.size:
         lo, hi = np.log10(positive.min()), np.log10(positive.max())
-        bins = np.logspace(lo, hi + 1e-9, 31) if hi > lo else 10
-    else:
-        bins = 10
-    for ax, values, title, color in ((axes[0], tensile, "tensile (normal spring)", "C0"),
-                                     (axes[1], shear, "shear (tangential + rolling + torsional)", "C3")):
-        v = values[values > 0]
-        if v.size:
-            ax.hist(v, bins=bins, color=color, alpha=0.8)
+        if hi > lo:
+            bins = np.logspace(lo, hi + 1e-9, 31)
+    for m, (ax, title) in enumerate(((axes[0], "tensile (normal spring)"),
+                                     (axes[1], "shear (tangential + rolling + torsional)"))):
+        for i, (group, runs) in enumerate(pooled.items()):
+            values = np.concatenate([pair[m] for pair in runs])
+            v = values[values > 0]
+            if v.size:
+                ax.hist(v, bins=bins, histtype="step", lw=1.5, color=f"C{i % 10}",
+                        label=f"{group}: {len(values)} necks of {len(runs)} aggregates")
+        if positive.size:
             ax.set_xscale("log")
         ax.set_xlabel("load-caused neck energy (J)")
-        ax.set_title(f"{title}\n{len(values)} necks of {n_runs} aggregates")
+        ax.set_title(title)
+        ax.legend(fontsize=7, frameon=False)
     axes[0].set_ylabel("necks")
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=120)
 
 
-def _plot_deform_shares(path: Path, curves: list[tuple[np.ndarray, np.ndarray]]) -> None:
+def _plot_deform_shares(path: Path, pooled: dict[str, list[tuple[np.ndarray, np.ndarray]]]) -> None:
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(10.0, 4.0), layout="constrained")
     axes = fig.subplots(1, 2, sharey=True)
-    for tensile, shear in curves:
-        for ax, values, color in ((axes[0], tensile, "C0"), (axes[1], shear, "C3")):
-            pos = np.sort(np.clip(values, 0, None))[::-1]
-            if pos.sum() > 0:
-                ax.plot(np.arange(1, len(pos) + 1), np.cumsum(pos) / pos.sum(), color=color, alpha=0.6, lw=1)
+    for i, (group, runs) in enumerate(pooled.items()):
+        for k, pair in enumerate(runs):
+            for m, ax in enumerate(axes):
+                pos = np.sort(np.clip(pair[m], 0, None))[::-1]
+                if pos.sum() > 0:
+                    ax.plot(np.arange(1, len(pos) + 1), np.cumsum(pos) / pos.sum(), color=f"C{i % 10}", alpha=0.6,
+                            lw=1, label=group if k == 0 else None)
     for ax, title in ((axes[0], "tensile"), (axes[1], "shear")):
         ax.axhline(0.5, color="k", lw=0.6, ls=":")
         ax.set_xscale("log")
         ax.set_xlabel("necks, largest first")
         ax.set_title(f"{title}: cumulative share of the load-caused energy")
+        ax.legend(fontsize=7, frameon=False)
     axes[0].set_ylabel("share of the total")
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=120)
