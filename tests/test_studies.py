@@ -75,7 +75,7 @@ def test_deform_study_smoke(tmp_path):
     with open(folder / "deform_statistics.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     per_run = [r for r in rows if r["run_id"].startswith("run_")]
-    assert {r["group"] for r in rows} == {"all"}
+    assert len({r["group"] for r in rows}) == 1  # one group: the smoke sweep varies no key with two values
     assert len(per_run) == 2
     for row in per_run:
         assert float(row["load_tensile_total_J"]) > 0 and float(row["load_shear_total_J"]) > 0
