@@ -236,9 +236,10 @@ def generate_statistics(runs: list, folder: Path, plots: bool, files: list[Path]
     whole = [r for r in rows if r["outcome"] == "one aggregate"]
     stats = {}
     for label, members in (("all runs (largest cluster)", rows), ("coagulated runs", whole)):
-        m, s, med = _mean_std_median([r["df_k0_1.3"] for r in members])
-        lo = min((r["df_k0_1.3"] for r in members), default=math.nan)
-        hi = max((r["df_k0_1.3"] for r in members), default=math.nan)
+        # A largest cluster of one or two primaries has no Df (Rg <= a; None in its summary).
+        df = [r["df_k0_1.3"] for r in members if isinstance(r["df_k0_1.3"], (int, float))]
+        m, s, med = _mean_std_median(df)
+        lo, hi = (min(df), max(df)) if df else (math.nan, math.nan)
         stats[label] = {"n": len(members), "mean": m, "std": s, "median": med, "min": lo, "max": hi}
     columns = ["run_id", "rng_seed", "outcome", "n_particles", "n_clusters", "largest_cluster", "rg_largest_m",
                "df_k0_1.3", "t_end_s", "wall_time_s"]
@@ -274,8 +275,8 @@ def _plot_generate(path: Path, rows: list[dict]) -> None:
 
     fig = Figure(figsize=(10.0, 4.0), layout="constrained")
     ax_h, ax_law = fig.subplots(1, 2)
-    done = [r["df_k0_1.3"] for r in rows if r["outcome"] == "one aggregate" and r["df_k0_1.3"] is not None]
-    inc = [r["df_k0_1.3"] for r in rows if r["outcome"] != "one aggregate" and r["df_k0_1.3"] is not None]
+    done = [r["df_k0_1.3"] for r in rows if r["outcome"] == "one aggregate" and isinstance(r["df_k0_1.3"], float)]
+    inc = [r["df_k0_1.3"] for r in rows if r["outcome"] != "one aggregate" and isinstance(r["df_k0_1.3"], float)]
     values = [v for v in done + inc if math.isfinite(v)]
     bins = np.linspace(min(values + [1.5]) - 0.05, max(values + [2.2]) + 0.05, 16)
     ax_h.hist([done, inc], bins=bins, stacked=True, color=["C0", "C1"],
@@ -327,6 +328,8 @@ def restructure_projections(runs: list, frac_of, folder: Path, plots: bool,
                             files: list[Path]) -> tuple[list[dict], str]:
     """Initial and final morphology per necking fraction, each projection apart, and the time series."""
     ok = [r for r in runs if r.status == "ok" and isinstance(_results(r).get("morphology_final"), dict)]
+    if not ok:
+        return [], ""
     by_frac: dict[float, list] = {}
     for run in ok:
         by_frac.setdefault(frac_of(run), []).append(run)
@@ -337,7 +340,7 @@ def restructure_projections(runs: list, frac_of, folder: Path, plots: bool,
         row: dict[str, Any] = {"frac_necks": frac, "n": len(group)}
         for name in PROJECTIONS:
             for when in ("initial", "final"):
-                vals = [_results(r)[f"morphology_{when}"].get(name) for r in group]
+                vals = [(_results(r).get(f"morphology_{when}") or {}).get(name) for r in group]
                 m, s, _ = _mean_std_median([float(v) for v in vals if isinstance(v, (int, float))])
                 row[f"{name}_{when}_mean"], row[f"{name}_{when}_std"] = m, s
         # How far the runs were from done: the change of each quantity over the last sixth of the run.
