@@ -1,14 +1,16 @@
 """sootdem: discrete element simulation of soot aggregate mechanics.
 
-Importing the package points numba's on-disk cache at a folder named by a hash of the package's own
-sources, so that a changed kernel never runs stale machine code cached for an older version of another
-module (numba's cache only checks the file of the function it compiles).
+Importing the package points numba's on-disk cache at a folder named by a hash of the sources that numba
+compiles (the engine package and every module that imports numba), so that a changed kernel never runs stale
+machine code cached for an older version of another module (numba's cache only checks the file of the
+function it compiles), while a change anywhere else (the CLI, a writer, a check) keeps the cache.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
+import re
 from pathlib import Path
 
 __version__ = "0.1.0"
@@ -17,9 +19,14 @@ __version__ = "0.1.0"
 def _source_hash() -> str:
     root = Path(__file__).resolve().parent
     digest = hashlib.sha1()
+    imports_numba = re.compile(rb"^\s*(from numba\b|import numba\b)", re.M)
     for path in sorted(root.rglob("*.py")):
-        digest.update(str(path.relative_to(root)).encode())
-        digest.update(path.read_bytes())
+        name = path.relative_to(root)
+        text = path.read_bytes()
+        if name.parts[0] != "engine" and not imports_numba.search(text):
+            continue
+        digest.update(str(name).encode())
+        digest.update(text)
     return digest.hexdigest()[:16]
 
 

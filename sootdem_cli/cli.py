@@ -175,13 +175,11 @@ def run_cmd(deck_path: Path, outdir: Path | None, overrides: tuple[str, ...], qu
     Example:
       sootdem run restructure.toml -o out/frac08 --set neck.frac_necks=0.8
     """
-    from sootdem_cli.deck.derived import enforce_dt_check
     from sootdem_cli.deck.load import load_deck
 
     deck = load_deck(deck_path, overrides)
     if not quiet:
         _warn(deck.warnings, "note")
-    _warn(enforce_dt_check(deck))
     if outdir is None:
         outdir = deck.path.parent / deck.path.stem
     outdir.mkdir(parents=True, exist_ok=True)
@@ -235,8 +233,10 @@ def check_cmd(deck_path: Path, overrides: tuple[str, ...]) -> None:
     Example:
       sootdem check afm.toml --set run.dt=1e-13
     """
-    from sootdem_cli.deck.derived import dt_warnings, format_report, stability_report
+    from sootdem_cli.deck.derived import format_report, mts_warnings, stability_report
     from sootdem_cli.deck.load import load_deck
+    from sootdem_cli.modes import run_scene
+    from sootdem_cli.scene.checks import check_time_step, time_step_limits
 
     deck = load_deck(deck_path, overrides)
     variant = f" (variant {deck.variant})" if deck.variant else ""
@@ -250,8 +250,20 @@ def check_cmd(deck_path: Path, overrides: tuple[str, ...]) -> None:
     click.echo(format_tables(deck))
     click.echo("derived:")
     click.echo(format_report(stability_report(deck)))
+    # The same verdict `sootdem run` gives: the scene it would build, judged by the same function.
+    scene = run_scene(deck)
+    warnings = []
+    if scene is not None and scene.n > 0:
+        limits = time_step_limits(scene)
+        click.echo("")
+        click.echo(f"time step on this aggregate ({scene.n} primaries):")
+        for line in limits.describe():
+            click.echo(f"  {line}")
+        warnings = check_time_step(scene, deck.get("run", "dt_check", "warn"),
+                                   file=deck.source("run", "dt") or deck.path, limits=limits)
+    if deck.get("run", "dt_check", "warn") != "off":
+        warnings += mts_warnings(deck)
     notes = deck.warnings
-    warnings = dt_warnings(deck) if deck.get("run", "dt_check") != "off" else []
     if notes or warnings:
         click.echo("")
     for line in notes:

@@ -62,8 +62,9 @@ def test_nested_includes_map_ids_and_resolve_paths(tmp_path):
     deck = read_xml(top)
     raw = deck.raw
     assert raw["mode"] == "afm" and raw["variant"] == "afm_necking_fraction"
-    assert raw["run"] == {"dt": 5e-14, "t_tot": 5e-10, "n_dumps": 10, "r_verlet": 42e-9,
-                          "neighbor_update_period": 20, "rng_seed": 3}
+    # neighbor_update_period only costs time with a skin-tested list: replaced, with a note
+    assert raw["run"] == {"dt": 5e-14, "t_tot": 5e-10, "n_dumps": 10, "r_verlet": 42e-9, "rng_seed": 3}
+    assert any("neighbor_update_period = 20 replaced by the skin-tested" in n for n in deck.notes)
     assert raw["material"] == {"rho": 1700.0, "r_part": 14e-9}
     assert raw["contact"] == {"k_n": 20000.0}
     assert raw["neck"] == {"k_n_bond": 1e5, "d_crit": 1e-9, "frac_necks": 0.8, "energy_convention": "reference"}
@@ -259,6 +260,9 @@ def test_published_decks_convert_and_validate(tmp_path, name, mode, checks):
     out = tmp_path / "converted.toml"
     text = convert_xml(tmp_path / name, out)
     assert tomllib.loads(text)["neck"]["energy_convention"] == "reference"
+    # The published neighbor_update_period = 20 becomes the skin test, said in a comment
+    assert "neighbor_update_period" not in tomllib.loads(text)["run"] and deck.get("run", "neighbor_update_period") is None
+    assert "# note: neighbor_update_period = 20 replaced by the skin-tested neighbour list" in text
     out.write_text(text)
     converted = load_deck(out, check_files=False)
     assert converted.to_dict() == deck.to_dict()
@@ -268,3 +272,13 @@ def test_published_decks_convert_and_validate(tmp_path, name, mode, checks):
     agg.parent.mkdir(parents=True, exist_ok=True)
     agg.write_text("")
     assert load_deck(tmp_path / name).mode == mode
+
+
+def test_a_toml_deck_keeps_its_neighbor_update_period(tmp_path):
+    """Only an XML deck's period is replaced: a TOML deck that asks for a fixed period gets it."""
+    for f in REFERENCE.glob("*.xml"):
+        shutil.copy(f, tmp_path / f.name)
+    out = tmp_path / "converted.toml"
+    out.write_text(convert_xml(tmp_path / "restructuring_input.xml", out))
+    deck = load_deck(out, ["run.neighbor_update_period=20"], check_files=False)
+    assert deck.get("run", "neighbor_update_period") == 20

@@ -1,5 +1,6 @@
 """Numbers derived from a deck for `sootdem check`: particle mass, step counts, spring frequencies,
-critical time steps, damping rates and ratios, restitution coefficients, and time-step warnings.
+critical time steps, damping rates and ratios, restitution coefficients of each spring between two primaries.
+The time-step verdict is scene/checks.py's, on the aggregate; ``enforce_dt_check`` applies it to pairs.
 
 Each spring is treated as a one-degree-of-freedom oscillator m_eff x'' + gamma x' + k x = 0 with
 m_eff = m / c, where c counts how the spring loads the bodies: a pair's normal spring moves two masses
@@ -106,51 +107,51 @@ def stability_report(deck, max_fraction: float = 0.3) -> dict[str, Any]:
     }
 
 
-def dt_warnings(deck, max_fraction: float = 0.3) -> list[str]:
-    """Warnings when dt exceeds `max_fraction` of the stiffest spring's critical step or nu dt > 1."""
-    rep = stability_report(deck, max_fraction)
-    dt = rep["dt"]
-    out = []
-    if rep["stiffest"] and rep["omega_max"] * dt > 2.0 * max_fraction:
-        spring = next(s for s in rep["springs"] if s["key"] == rep["stiffest"])
-        out.append(f"run.dt = {dt:.3g} s is {rep['dt_ratio_max']:.2f} of the critical step 2/omega = "
-                   f"{rep['dt_crit_min']:.3g} s of the stiffest spring ({spring['key']}, {spring['kind']}); "
-                   f"keep dt <= {max_fraction:g} of it; safe dt <= {rep['safe_dt']:.3g} s")
-    if rep["strongest_damper"] and rep["nu_dt_max"] > 1.0:
-        state = "unstable" if rep["nu_dt_max"] >= 2.0 else "overshooting"
-        out.append(f"run.dt = {dt:.3g} s gives nu*dt = {rep['nu_dt_max']:.2f} for the strongest damper "
-                   f"({rep['strongest_damper']}): {state} (needs < 2, keep < 1); "
-                   f"safe dt <= {rep['safe_dt']:.3g} s")
-    k = int(deck.get("run", "soft_interval", 1) or 1)
-    if k > 1 and rep["stiffest"] and k * dt >= rep["dt_crit_min"]:
-        # Impulse multiple time stepping resonates where the outer step reaches half a period of a stiff
-        # mode, pi/omega = (pi/2) dt_c; the soft forces are weak, so it grows slowly, but it grows.
-        out.append(f"run.soft_interval = {k}: the soft-force step {k} x dt = {k * dt:.3g} s reaches the critical "
-                   f"step {rep['dt_crit_min']:.3g} s of the stiffest spring; impulse multiple time stepping "
-                   f"resonates near (pi/2) x that; keep soft_interval <= {max(int(rep['dt_crit_min'] / dt), 1)} "
-                   f"or check the error with `sootdem study`")
-    return out
+def pair_probes(deck) -> list:
+    """Scenes of two touching primaries, necked and in contact, with the deck's springs: the least any
+    aggregate of this deck has (an aggregate's fastest modes are never slower than a pair's)."""
+    from sootdem_cli.modes.common import deck_tables
+    from sootdem_cli.scene.build import make_scene
+
+    r, rho = deck.get("material", "r_part"), deck.get("material", "rho")
+    x = [[0.0, 0.0, 5 * r], [2.0 * r, 0.0, 5 * r]]
+    tables = deck_tables(deck)
+    probes = []
+    if deck.has("neck"):
+        probes.append(make_scene(tables, x, r_part=r, rho=rho, necks=[[0, 1]]))
+    if deck.has("contact") or not probes:
+        probes.append(make_scene(tables, x, r_part=r, rho=rho))
+    return probes
 
 
 def enforce_dt_check(deck, max_fraction: float = 0.3) -> list[str]:
-    """The dt warnings, per run.dt_check: "off" -> none, "warn" -> returned, "error" -> DeckError."""
+    """The deck-level time-step verdict (sweeps and studies, before any scene exists): the scene check of
+    scene/checks.py on pair_probes, so it refuses only what no aggregate of this deck could run; the run
+    itself judges its own aggregate with the same code. Returns the warnings (per run.dt_check)."""
+    from sootdem_cli.scene.checks import check_time_step
+
     policy = deck.get("run", "dt_check", "warn")
     if policy == "off":
         return []
-    rep = stability_report(deck, max_fraction)
-    # Beyond the stability limit the run can only produce garbage: refuse it whatever the policy.
-    damping_limit = 1.0 if deck.get("run", "dashpot", "lagged") == "predicted" else 2.0
-    if rep["dt_ratio_max"] > 1.0 or rep["nu_dt_max"] >= damping_limit:
-        what = (f"{rep['dt_ratio_max']:.2f} of the critical step of {rep['stiffest']}" if rep["dt_ratio_max"] > 1.0
-                else f"nu*dt = {rep['nu_dt_max']:.2f} for {rep['strongest_damper']} (stable below {damping_limit:g})")
-        raise DeckError(f"run.dt = {rep['dt']:.3g} s is beyond the stability limit: {what}",
-                        file=deck.source("run", "dt") or deck.path, key="run.dt",
-                        fix=f"use dt <= {rep['safe_dt']:.3g} s (or run.dt_check = \"off\" to run anyway)")
-    found = dt_warnings(deck, max_fraction)
-    if found and policy == "error":
-        raise DeckError(found[0], file=deck.source("run", "dt") or deck.path, key="run.dt",
-                        fix='reduce dt, or set run.dt_check = "warn"')
-    return found
+    found = []
+    for probe in pair_probes(deck):
+        found += [w for w in check_time_step(probe, policy, file=deck.source("run", "dt") or deck.path)
+                  if w not in found]
+    return found + mts_warnings(deck)
+
+
+def mts_warnings(deck) -> list[str]:
+    """Impulse multiple time stepping resonates where the outer step reaches half a period of a stiff mode,
+    pi/omega = (pi/2) dt_c; the soft forces are weak, so it grows slowly, but it grows."""
+    rep = stability_report(deck)
+    dt = rep["dt"]
+    k = int(deck.get("run", "soft_interval", 1) or 1)
+    if k > 1 and rep["stiffest"] and k * dt >= rep["dt_crit_min"]:
+        return [f"run.soft_interval = {k}: the soft-force step {k} x dt = {k * dt:.3g} s reaches the critical "
+                f"step {rep['dt_crit_min']:.3g} s of the stiffest spring; impulse multiple time stepping "
+                f"resonates near (pi/2) x that; keep soft_interval <= {max(int(rep['dt_crit_min'] / dt), 1)} "
+                f"or check the error with `sootdem study`"]
+    return []
 
 
 def _g(x: float | None) -> str:
@@ -186,6 +187,6 @@ def format_report(rep: dict[str, Any]) -> str:
             lines.append(f"  {d['key']:<22} {_g(d['nu']):>11} {d['nu_dt']:>8.3f} {_g(d['zeta']):>9} "
                          f"{_g(d['restitution']):>12}")
     lines.append("")
-    lines.append(f"  safe dt (<= {rep['max_fraction']:g} dt_c of the stiffest spring, nu*dt <= 1): "
-                 f"{_g(rep['safe_dt'])} s")
+    lines.append("  (one spring between two primaries; the time-step verdict below is for the aggregate, whose "
+                 "primaries hold several)")
     return "\n".join(lines)

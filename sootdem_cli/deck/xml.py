@@ -267,6 +267,14 @@ def read_xml(path: str | os.PathLike) -> XmlDeck:
             raise DeckError("the filling-angle capillary model (restructuring_breaking_necks_fa_force) is not "
                             "supported by sootdem", file=let.file, line=let.line, key="filling_angle",
                             fix="use coating.model = \"pair\", \"sphere\" or \"hemisphere\"")
+        if let_id == "neighbor_update_period":
+            # The reference rebuilds its lists every k steps because it has no skin test; sootdem's skin-tested
+            # list never misses a pair, so the period would only cost time (restructuring deck: 2.8 against
+            # 3.7 M particle-steps/s). A TOML deck that sets run.neighbor_update_period keeps it.
+            notes.append(f"neighbor_update_period = {let.value} replaced by the skin-tested neighbour list "
+                         f"(exact, and faster); set run.neighbor_update_period = {let.value} to rebuild every "
+                         f"{let.value} steps as the reference does")
+            continue
         if let_id == "e_crit":
             notes.append("e_crit is read but unused by the reference drivers; dropped")
             continue

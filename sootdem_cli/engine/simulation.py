@@ -67,17 +67,28 @@ class Simulation:
 
     def run(self, n_steps: int) -> int:
         """Advance ``n_steps`` steps (fewer if the AFM record is full). Raises RunError on a non-finite state."""
-        s = self.state
         if n_steps <= 0:
             return 0
         t0 = time.perf_counter()
+        done = self._advance(n_steps)
+        self.wall_time += time.perf_counter() - t0
+        return done
+
+    def load_time_loop(self) -> float:
+        """Load (or, on a cold cache, compile) the compiled time loop without stepping, so that the stepping
+        time a run reports excludes it; returns the seconds it took."""
+        t0 = time.perf_counter()
+        self._advance(0)
+        return time.perf_counter() - t0
+
+    def _advance(self, n_steps: int) -> int:
+        s = self.state
         (s.row_start, s.nbr, s.hist, s.pstate, s.chunk_rows) = advance(
             n_steps, self.step, self.use_parallel, s.x, s.v, s.w, s.vp, s.wp, s.f, s.fs, s.tq, s.radius, s.inv_mass, s.inv_inertia,
             s.x_ref, s.row_start, s.nbr, s.hist, s.pstate, s.chunk_rows, s.neck_ij, s.neck_hist,
             s.neck_alive, s.neck_strength, s.neck_break_step, s.neck_break_mode, s.neck_chunks, s.sub_tris,
             s.tip_tris, s.body_hist, s.body_touch, s.tip_state, s.record, s.record_n, s.P, s.IP, s.ledger,
             s.counters, s.fbuf, s.tqbuf, s.fsbuf, s.acc, s.cnt, s.status)
-        self.wall_time += time.perf_counter() - t0
         done = int(s.status[1])
         self.step += done
         if s.status[0] in (p.ST_NONFINITE, p.ST_RUNAWAY, p.ST_CRUSHED):

@@ -22,10 +22,21 @@ def _registry() -> dict:
 MODE_NAMES = ("generate", "neck", "deposit", "deform", "afm", "restructure")
 
 
-def run_deck(deck, outdir: Path, quiet: bool = False, argv: list[str] | None = None, resume: bool = False) -> dict:
-    from sootdem_cli.deck.derived import enforce_dt_check
+def run_scene(deck):
+    """The scene `sootdem run` builds from this deck (nothing run, nothing written), or None for the modes
+    that step no dynamics (neck, tunable generation): `sootdem check` judges the time step on it."""
+    from sootdem_cli.modes import afm, deform, deposit, generate, restructure
 
-    enforce_dt_check(deck)  # refuses a dt beyond the stability limit; the CLI prints the milder warnings
+    if deck.mode == "generate" and deck.get("generate", "method", "dem") == "tunable":
+        return None
+    runs = {"generate": generate.GenerateRun, "deposit": deposit.DepositRun, "deform": deform.DeformRun,
+            "afm": afm.AfmRun, "restructure": restructure.RestructureRun}
+    run = runs.get(deck.mode)
+    return run(deck, Path(deck.path).parent, quiet=True).build_scene() if run is not None else None
+
+
+def run_deck(deck, outdir: Path, quiet: bool = False, argv: list[str] | None = None, resume: bool = False) -> dict:
+    # The time step is judged once, by the driver, on the scene it builds (scene/checks.py).
     runners = _registry()
     runner = runners.get(deck.mode)
     if runner is None:

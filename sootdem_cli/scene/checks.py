@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
+
 import numpy as np
 
 from sootdem_cli.errors import DeckError
@@ -34,75 +37,274 @@ def check_start_overlaps(x: np.ndarray, radius: np.ndarray, limit: float = MAX_S
                         "below neck.d_crit)")
 
 
-# Frequency factors c in omega^2 = c k / m of a two-body spring (pair) and of a wall spring, per mode:
-# normal, sliding (with the rotation it drives), rolling and torsion (as in deck/derived.py).
-_PAIR_FACTORS = (2.0, 7.0, 5.0, 5.0)
-_WALL_FACTORS = (1.0, 3.5, 2.5, 2.5)
+# --- time step: the spring-dashpot network's modes against the integrator's stability region ---------------
+#
+# The engine's step (leapfrog; dashpots on the half-step velocity, "lagged", or on the one predicted at the end
+# of the step) applied to one linear mode x'' = -omega^2 x - nu x' is stable exactly where
+#     (omega dt)^2 / 4 + c nu dt < 1,   c = 1/2 lagged, 1 predicted
+# (the spectral radius of the step's 3x3 map of (x, v, a), _mode_map, is then <= 1; the boundary is linear in
+# omega^2 and nu). An aggregate's modes are the eigenvectors of the mass-scaled stiffness and damping matrices
+# K~ = M^-1/2 K M^-1/2 and C~ of its springs and dashpots (necks, touching contacts, and a wall spring on every
+# primary when the scene has a substrate or a tip), so the step is stable while the largest eigenvalue of
+# dt^2/4 K~ + c dt C~ stays below 1: exact for one kind of spring (C proportional to K), and for the rest a
+# limit the dt ladders of tests/test_stability.py measure. A primary's neighbours lie in different directions,
+# so a star of z springs in 3D is slower than a row of z + 1 primaries, which counting springs per primary
+# ((z + 1) / 2 times the pair) assumes: that count refused the published deposition deck on 5-necked
+# primaries that run stably.
+#
+# Measured (tests/test_stability.py, dt ladder 0.90, 0.97, 1.03, 1.10, 1.25 of this limit): every scene is stable
+# at 0.97 and blows up by 1.10, so the check refuses above REFUSE_FRACTION = 1 of the limit; the margin is the
+# +-3 % of the ladder around it, on the side of contacts that close during a run.
+REFUSE_FRACTION = 1.0
+ACCURATE_OMEGA_DT = 0.6
 
 
-def _block_rates(P, base, factors, m):
-    """Largest omega^2 and damping rate nu of one spring-dashpot block for a primary of mass m."""
+def _mode_map(omega: float, nu: float, dt: float, lagged: bool) -> np.ndarray:
+    """One engine step of x'' = -omega^2 x - nu u as a linear map of (x, v, a)."""
+    out = np.empty((3, 3))
+    for col in range(3):
+        x, v, a = np.eye(3)[col]
+        vh = v + 0.5 * dt * a
+        x1 = x + dt * vh
+        u = vh if lagged else vh + 0.5 * dt * a
+        a1 = -omega * omega * x1 - nu * u
+        out[:, col] = (x1, vh + 0.5 * dt * a1, a1)
+    return out
+
+
+def mode_is_stable(omega: float, nu: float, dt: float, lagged: bool) -> bool:
+    return float(np.abs(np.linalg.eigvals(_mode_map(omega, nu, dt, lagged))).max()) <= 1.0 + 1e-9
+
+
+def damping_weight(lagged: bool) -> float:
+    return 0.5 if lagged else 1.0
+
+
+def largest_stable_dt(omega: float, nu: float, lagged: bool) -> float:
+    """Largest dt with (omega dt)^2 / 4 + c nu dt <= 1 (the root of the quadratic)."""
+    c = damping_weight(lagged) * nu
+    if omega <= 0.0:
+        return 1.0 / c if c > 0 else math.inf
+    q = 0.25 * omega * omega
+    return (-c + math.sqrt(c * c + 4.0 * q)) / (2.0 * q)
+
+
+def _skew(n: np.ndarray) -> np.ndarray:
+    """[n]x of each row: the matrices with [n]x u = n x u."""
+    s = np.zeros((len(n), 3, 3))
+    s[:, 0, 1], s[:, 0, 2] = -n[:, 2], n[:, 1]
+    s[:, 1, 0], s[:, 1, 2] = n[:, 2], -n[:, 0]
+    s[:, 2, 0], s[:, 2, 1] = -n[:, 1], n[:, 0]
+    return s
+
+
+def _pair_jacobians(x, radius, pairs, walls: bool):
+    """Per pair and mode (normal, sliding, rolling, torsion) the 3 x 12 map B of the generalised velocities
+    (v_i, v_j, w_i, w_j) to the mode's relative velocity; the mode's force on them is B^T f (pair.spring_pair:
+    sliding torque -a n x f on both, rolling a n x f and torsion r f on i, opposite on j). For a wall the
+    j columns are dropped (its normal is the row of ``x`` itself)."""
+    i = pairs[:, 0]
+    if walls:
+        n = x
+        ri = radius[i]
+        rj = None
+    else:
+        j = pairs[:, 1]
+        d = x[j] - x[i]
+        n = d / np.linalg.norm(d, axis=1)[:, None]
+        ri, rj = radius[i], radius[j]
+    nn = n[:, :, None] * n[:, None, :]
+    tangent = np.eye(3)[None] - nn
+    s = _skew(n)
+    r_eff = ri if walls else 2.0 * ri * rj / (ri + rj)
+    z = np.zeros_like(nn)
+    if walls:
+        blocks = {"n": (nn, z), "t": (tangent, ri[:, None, None] * s), "r": (z, -r_eff[:, None, None] * s),
+                  "o": (z, r_eff[:, None, None] * nn)}
+        return {k: np.concatenate(v, axis=2) for k, v in blocks.items()}
+    blocks = {"n": (nn, -nn, z, z),
+              "t": (tangent, -tangent, ri[:, None, None] * s, rj[:, None, None] * s),
+              "r": (z, z, -r_eff[:, None, None] * s, r_eff[:, None, None] * s),
+              "o": (z, z, r_eff[:, None, None] * nn, -r_eff[:, None, None] * nn)}
+    return {k: np.concatenate(v, axis=2) for k, v in blocks.items()}
+
+
+def _largest_eigenpair(a, dim):
+    """Largest eigenvalue of the sparse symmetric PSD matrix ``a`` and its eigenvector."""
+    if a.nnz == 0:
+        return 0.0, np.zeros(dim)
+    if dim <= 60:
+        lam, vec = np.linalg.eigh(a.toarray())
+        return float(lam[-1]), vec[:, -1]
+    from scipy.sparse.linalg import eigsh
+
+    # Lanczos on the sparse matrix: milliseconds for 10^3 primaries, where a dense eigh of 900 x 900 took
+    # 15 s on the shared 2-core machine; a fixed start vector keeps the verdict reproducible.
+    start = 1.0 + np.arange(dim) % 7
+    lam, vec = eigsh(a, k=1, which="LA", tol=1e-9, v0=start)
+    return float(lam[0]), vec[:, 0]
+
+
+def touching_pairs(scene) -> np.ndarray:
+    """Pairs within a nanometre of touching at the start and not necked: the contact springs that act."""
+    n = scene.n
+    if n < 2:
+        return np.zeros((0, 2), np.int64)
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(scene.x).query_pairs(2.0 * float(scene.radius.max()) + 1e-9, output_type="ndarray")
+    if len(pairs) == 0:
+        return np.zeros((0, 2), np.int64)
+    gap = (np.linalg.norm(scene.x[pairs[:, 0]] - scene.x[pairs[:, 1]], axis=1)
+           - scene.radius[pairs[:, 0]] - scene.radius[pairs[:, 1]])
+    touching = pairs[gap < 1e-9]  # a nanometre closes under van der Waals at once
+    if len(scene.necks) and len(touching):
+        necked = set(map(tuple, np.sort(scene.necks, axis=1).tolist()))
+        keep = [tuple(pq) not in necked for pq in np.sort(touching, axis=1).tolist()]
+        touching = touching[np.array(keep, bool)]
+    return touching.astype(np.int64)
+
+
+@dataclass
+class TimeStepLimits:
+    """The fastest modes of a scene and the time steps they allow."""
+
+    dt: float
+    lagged: bool
+    omega_max: float        # rad/s, top of sqrt(eig(M^-1 K))
+    nu_max: float           # 1/s, top of eig(M^-1 C)
+    omega_primary: int      # the primary that moves most in the stiffest mode (-1: none)
+    nu_primary: int
+    mode_primary: int       # the primary that moves most in the mode that sets dt_stable
+    dt_stable: float        # largest dt at which every mode is stable under the engine's step
+    dt_accurate: float      # omega dt <= ACCURATE_OMEGA_DT in the stiffest mode
+    n_necks: np.ndarray
+    n_contacts: np.ndarray
+
+    @property
+    def dt_refused_above(self) -> float:
+        return REFUSE_FRACTION * self.dt_stable
+
+    def where(self, i: int) -> str:
+        return f"primary {i} ({int(self.n_necks[i])} necks, {int(self.n_contacts[i])} contacts)" if i >= 0 else "-"
+
+    def describe(self) -> list[str]:
+        dt = self.dt
+        dashpot = "lagged" if self.lagged else "predicted"
+        return [f"stiffest mode: omega = {self.omega_max:.4g} rad/s (omega dt = {self.omega_max * dt:.3f}) "
+                f"around {self.where(self.omega_primary)}",
+                f"strongest damping: nu = {self.nu_max:.4g} 1/s (nu dt = {self.nu_max * dt:.3f}) around "
+                f"{self.where(self.nu_primary)}",
+                f"stable dt < {self.dt_stable:.3g} s ({dashpot} dashpots; set by the mode around "
+                f"{self.where(self.mode_primary)}; run.dt = {dt:.3g} s is {dt / self.dt_stable:.2f} of it); "
+                f"accurate dt <= {self.dt_accurate:.3g} s (omega dt <= {ACCURATE_OMEGA_DT:g})"]
+
+
+def time_step_limits(scene) -> TimeStepLimits:
+    """The exact linear stability limit of this scene's springs and dashpots (see the note above)."""
     from sootdem_cli.engine import params as p
 
-    ks = (P[base + p.K_N], P[base + p.K_T], P[base + p.K_R], P[base + p.K_O])
-    gs = (P[base + p.G_N], P[base + p.G_T], P[base + p.G_R], P[base + p.G_O])
-    return (max(c * k for c, k in zip(factors, ks)) / m, max(c * g for c, g in zip(factors, gs)) / m)
+    n = scene.n
+    x, radius, P = scene.x, scene.radius, scene.P
+    necks = scene.necks if scene.has(p.EFF_NECK) else np.zeros((0, 2), np.int64)
+    contacts = touching_pairs(scene) if scene.has(p.EFF_CONTACT) else np.zeros((0, 2), np.int64)
+    walls = [base for flag, base in ((p.EFF_SUBSTRATE, p.SUBSTRATE), (p.EFF_TIP, p.TIP)) if scene.has(flag)]
+    mobile = scene.fixed == 0
+    inv_sqrt = np.concatenate([np.where(mobile, 1.0 / np.sqrt(scene.mass), 0.0)[:, None].repeat(3, 1),
+                               np.where(mobile, 1.0 / np.sqrt(scene.inertia), 0.0)[:, None].repeat(3, 1)],
+                              axis=1).ravel()  # dof 6 i + (0..2 translation, 3..5 rotation)
+    keys = {"n": (p.K_N, p.G_N), "t": (p.K_T, p.G_T), "r": (p.K_R, p.G_R), "o": (p.K_O, p.G_O)}
+    parts = {"k": ([], [], []), "g": ([], [], [])}
+
+    def add(pairs, base, wall):
+        if len(pairs) == 0:
+            return
+        i = pairs[:, 0]
+        if wall:
+            dofs = np.concatenate([6 * i[:, None] + np.arange(3), 6 * i[:, None] + 3 + np.arange(3)], axis=1)
+            jac = _pair_jacobians(np.tile([0.0, 0.0, 1.0], (len(i), 1)), radius, pairs, True)
+        else:
+            j = pairs[:, 1]
+            dofs = np.concatenate([6 * i[:, None] + np.arange(3), 6 * j[:, None] + np.arange(3),
+                                   6 * i[:, None] + 3 + np.arange(3), 6 * j[:, None] + 3 + np.arange(3)], axis=1)
+            jac = _pair_jacobians(x, radius, pairs, False)
+        for mode, (k_key, g_key) in keys.items():
+            b = jac[mode] * inv_sqrt[dofs][:, None, :]
+            btb = np.einsum("pki,pkj->pij", b, b)
+            for what, key in (("k", k_key), ("g", g_key)):
+                coeff = float(P[base + key])
+                if coeff == 0.0:
+                    continue
+                rows, cols, vals = parts[what]
+                rows.append(np.repeat(dofs, dofs.shape[1], axis=1).ravel())
+                cols.append(np.tile(dofs, (1, dofs.shape[1])).ravel())
+                vals.append((coeff * btb).ravel())
+
+    add(necks, p.BOND, False)
+    add(contacts, p.CONTACT, False)
+    for base in walls:
+        add(np.arange(n)[:, None], base, True)
+    import scipy.sparse as sp
+
+    dim = 6 * n
+    mats = {}
+    for what in ("k", "g"):
+        rows, cols, vals = parts[what]
+        mats[what] = (sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                                    shape=(dim, dim)).tocsr() if rows else sp.csr_matrix((dim, dim)))
+    lagged = bool(scene.IP[p.FLAGS] & p.LAGGED_DASHPOTS)
+    c = damping_weight(lagged)
+
+    def primary_of(vec):
+        return int(np.argmax((vec.reshape(n, 6) ** 2).sum(axis=1))) if np.any(vec) else -1
+
+    omega2, vec_k = _largest_eigenpair(mats["k"], dim)
+    nu, vec_g = _largest_eigenpair(mats["g"], dim)
+    omega = math.sqrt(max(omega2, 0.0))
+    nu = max(nu, 0.0)
+    # Largest dt with lambda_max(dt^2/4 K~ + c dt C~) = 1: Newton from the bound that puts the stiffest and the
+    # most damped modes into one (lambda is convex and increasing in dt, so the iterates approach from below).
+    dt_stable = largest_stable_dt(omega, nu, lagged)
+    where = primary_of(vec_g if c * nu * dt_stable > 0.25 * (omega * dt_stable) ** 2 else vec_k)
+    if math.isfinite(dt_stable):
+        for _ in range(8):
+            lam, vec = _largest_eigenpair(0.25 * dt_stable ** 2 * mats["k"] + c * dt_stable * mats["g"], dim)
+            slope = vec @ (0.5 * dt_stable * (mats["k"] @ vec) + c * (mats["g"] @ vec))
+            where = primary_of(vec)
+            if lam <= 0.0 or slope <= 0.0:
+                break
+            step = (1.0 - lam) / slope
+            dt_stable += step
+            if abs(step) < 1e-4 * dt_stable:
+                break
+    accurate = ACCURATE_OMEGA_DT / omega if omega > 0 else math.inf
+    return TimeStepLimits(dt=scene.dt, lagged=lagged, omega_max=omega, nu_max=nu, omega_primary=primary_of(vec_k),
+                          nu_primary=primary_of(vec_g), mode_primary=where, dt_stable=dt_stable,
+                          dt_accurate=accurate, n_necks=np.bincount(necks.ravel(), minlength=n),
+                          n_contacts=np.bincount(contacts.ravel(), minlength=n))
 
 
-def check_time_step(scene, policy: str = "warn", file=None) -> list[str]:
-    """Refuse a dt beyond the stability limit of this scene's stiffest primary; return milder warnings.
+def check_time_step(scene, policy: str = "warn", file=None, limits: TimeStepLimits | None = None) -> list[str]:
+    """Refuse a dt at which this scene's fastest mode is unstable; return the accuracy warning, if any.
 
-    A primary held by z springs of the same kind vibrates faster than a two-body pair: for a star of z
-    springs the top mode has omega^2 = (z + 1)/2 times the pair's (exact for a row of three, sqrt(3/2)
-    times the pair frequency), and the same holds for the damping rate. The deck-level check
-    (deck/derived.py) cannot know z; this one counts each primary's necks and touching contacts.
+    The one time-step verdict: `sootdem check` and `sootdem run` both call it on the scene the run builds.
     """
-    from sootdem_cli.engine import params as p
-
     if policy == "off" or scene.n == 0:
         return []
-    n = scene.n
-    m = float(scene.mass.min())
+    lim = limits or time_step_limits(scene)
     dt = scene.dt
-    z_neck = np.bincount(scene.necks.ravel(), minlength=n) if len(scene.necks) else np.zeros(n, np.int64)
-    z_contact = np.zeros(n, np.int64)
-    if scene.has(p.EFF_CONTACT) and n > 1:
-        from scipy.spatial import cKDTree
-
-        pairs = cKDTree(scene.x).query_pairs(2.0 * float(scene.radius.max()) + 1e-9, output_type="ndarray")
-        if len(pairs):
-            gap = (np.linalg.norm(scene.x[pairs[:, 0]] - scene.x[pairs[:, 1]], axis=1)
-                   - scene.radius[pairs[:, 0]] - scene.radius[pairs[:, 1]])
-            touching = pairs[gap < 1e-9]
-            z_contact = np.bincount(touching.ravel(), minlength=n)
-    omega2 = np.zeros(n)
-    nu = np.zeros(n)
-    for z, on, base in ((z_neck, scene.has(p.EFF_NECK), p.BOND), (z_contact, scene.has(p.EFF_CONTACT), p.CONTACT)):
-        if on:
-            w2, g = _block_rates(scene.P, base, _PAIR_FACTORS, m)
-            omega2 += np.where(z > 0, 0.5 * (z + 1) * w2, 0.0)
-            nu += np.where(z > 0, 0.5 * (z + 1) * g, 0.0)
-    for flag, base in ((p.EFF_SUBSTRATE, p.SUBSTRATE), (p.EFF_TIP, p.TIP)):
-        if scene.has(flag):
-            w2, g = _block_rates(scene.P, base, _WALL_FACTORS, m)
-            omega2 += w2
-            nu += g
-    worst = int(np.argmax(omega2))
-    damp_worst = int(np.argmax(nu))
-    omega_max = float(np.sqrt(omega2[worst]))
-    nu_max = float(nu[damp_worst])
-    damping_limit = 2.0 if scene.IP[p.FLAGS] & p.LAGGED_DASHPOTS else 1.0
-    safe = min(0.3 * 2.0 / omega_max if omega_max > 0 else np.inf, 1.0 / nu_max if nu_max > 0 else np.inf)
-    where = (f"primary {worst} ({int(z_neck[worst])} necks, {int(z_contact[worst])} contacts)")
-    if omega_max * dt > 2.0 or nu_max * dt >= damping_limit:
-        what = (f"omega dt = {omega_max * dt:.2f} at {where} (stable below 2)" if omega_max * dt > 2.0 else
-                f"nu dt = {nu_max * dt:.2f} at primary {damp_worst} (stable below {damping_limit:g})")
-        raise DeckError(f"run.dt = {dt:.3g} s is beyond the stability limit of this aggregate: {what}",
-                        file=file, key="run.dt", fix=f"use dt <= {safe:.3g} s (or run.dt_check = \"off\")")
+    if dt > lim.dt_refused_above:
+        raise DeckError(f"run.dt = {dt:.3g} s is beyond the stability limit of this aggregate: the mode around "
+                        f"{lim.where(lim.mode_primary)} is stable only for dt < {lim.dt_stable:.3g} s with "
+                        f"{'lagged' if lim.lagged else 'predicted'} dashpots (omega dt = {lim.omega_max * dt:.2f}, "
+                        f"nu dt = {lim.nu_max * dt:.2f} in the stiffest and the most damped modes)",
+                        file=file, key="run.dt",
+                        fix=f"use dt <= {lim.dt_refused_above:.3g} s (or run.dt_check = \"off\")")
     out = []
-    if omega_max * dt > 0.6:
-        out.append(f"run.dt = {dt:.3g} s gives omega dt = {omega_max * dt:.2f} at {where}: accurate runs keep it "
-                   f"below 0.6; safe dt <= {safe:.3g} s")
+    if dt > lim.dt_accurate:
+        out.append(f"run.dt = {dt:.3g} s gives omega dt = {lim.omega_max * dt:.2f} in the stiffest mode of this "
+                   f"aggregate (around {lim.where(lim.omega_primary)}): accurate runs keep it below "
+                   f"{ACCURATE_OMEGA_DT:g}; accurate dt <= {lim.dt_accurate:.3g} s (stable below {lim.dt_stable:.3g} s)")
     if policy == "error" and out:
-        raise DeckError(out[0], file=file, key="run.dt", fix=f"use dt <= {safe:.3g} s")
+        raise DeckError(out[0], file=file, key="run.dt", fix=f"use dt <= {lim.dt_accurate:.3g} s")
     return out

@@ -1,0 +1,150 @@
+"""Where real scenes become unstable, and where the time-step check refuses (scene/checks.py).
+
+dt ladders around the limit the check computes (the largest dt at which the scene's fastest spring and
+dashpot modes are stable under the engine's step) on the published decks' scenes, built from the dense test
+aggregates of tests/data/dense (primaries touching up to six others and carrying up to six necks): a
+restructuring scene (necks, contacts, coating), a deposition scene (every contact necked, a substrate) and an
+AFM scene (98 % necked, substrate and tip), with lagged and predicted dashpots, plus small scenes of primaries
+with 1 to 6 springs of one kind (necked rows and stars, a row of touching contacts). Each run starts from
+random velocities and spins (every mode excited) and is called unstable when it stops on non-finite state or
+its kinetic energy grows a hundredfold.
+
+Measured on the shared 2-core machine (2026-12-18): every scene is stable at 0.97 of the computed limit and
+blows up at 1.03 of it or below 1.10 (the stars and the dense aggregates, whose fastest mode mixes springs of
+different kinds, between 1.03 and 1.10): the limit is exact to a few per cent, so the check refuses at
+REFUSE_FRACTION = 1 of it, and the margin left is the ladder's step, 3 %.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sootdem_cli.deck.load import load_deck
+from sootdem_cli.engine import params as p
+from sootdem_cli.engine.simulation import Simulation
+from sootdem_cli.errors import DeckError, RunError
+from sootdem_cli.scene.build import make_scene
+from sootdem_cli.scene.checks import REFUSE_FRACTION, check_time_step, time_step_limits
+
+DATA = Path(__file__).parent / "data"
+R = 14e-9
+BOND = {"k_n_bond": 1e5, "k_t_bond": 1e5, "k_r_bond": 1e5, "k_o_bond": 1e5, "gamma_n_bond": 1.25e-7,
+        "gamma_t_bond": 2.5e-8, "gamma_r_bond": 6.25e-9, "gamma_o_bond": 6.25e-9}
+LADDER = (0.90, 0.97, 1.03, 1.10, 1.25)
+
+
+def published_scene(tmp_path: Path, deck_name: str, aggregate: str = "dense_150.vtk"):
+    """The scene `sootdem run` builds from a published deck on a dense test aggregate."""
+    from sootdem_cli.modes import run_scene
+
+    for f in (DATA / "reference_decks").glob("*.xml"):
+        shutil.copy(f, tmp_path / f.name)
+    (tmp_path / "run").mkdir(exist_ok=True)
+    shutil.copy(DATA / "dense" / aggregate, tmp_path / "example_aggregate.vtk")
+    shutil.copy(DATA / "dense" / aggregate, tmp_path / "run" / "particles_499.vtk")
+    deck = load_deck(tmp_path / deck_name, ["run.t_tot=2e-9"])
+    return deck, run_scene(deck)
+
+
+def star(z: int):
+    """A primary necked to z others placed around it in 3D (octahedron directions), undamped-free."""
+    dirs = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)[:z]
+    x = np.vstack([[0, 0, 0], 2 * R * dirs])
+    return x, np.array([[0, k + 1] for k in range(z)])
+
+
+def small_scene(kind: str, dashpot: str):
+    if kind.startswith("row"):
+        n = int(kind[3:])
+        x = np.zeros((n, 3))
+        x[:, 0] = 2 * R * np.arange(n)
+        necks = np.array([[k, k + 1] for k in range(n - 1)])
+    elif kind.startswith("star"):
+        x, necks = star(int(kind[4:]))
+    else:  # "contacts": a row of 4 touching primaries, contact springs only (overlap 0.1 nm)
+        x = np.zeros((4, 3))
+        x[:, 0] = (2 * R - 1e-10) * np.arange(4)
+        return make_scene({"run": {"dt": 1e-14, "dashpot": dashpot},
+                           "contact": {"k_n": 1e5, "k_t": 1e5, "k_r": 1e5, "k_o": 1e5, "gamma_n": 1.25e-7,
+                                       "gamma_t": 2.5e-8, "gamma_r": 6.25e-9, "gamma_o": 6.25e-9}}, x)
+    return make_scene({"run": {"dt": 1e-14, "dashpot": dashpot}, "neck": BOND}, x, necks=necks)
+
+
+def blows_up(scene, dt: float, steps: int, seed: int = 0) -> bool:
+    """Whether the scene at this dt stops on non-finite state or gains a hundredfold kinetic energy."""
+    rng = np.random.default_rng(seed)
+    scene.P[p.DT] = dt
+    scene.v = rng.normal(scale=0.05, size=scene.x.shape)
+    scene.w = rng.normal(scale=0.05 / R, size=scene.x.shape)
+    sim = Simulation(scene, threads=1)
+    e0 = sim.energies()["kinetic"]
+    try:
+        for _ in range(10):
+            sim.run(steps // 10)
+            e = sim.energies()["kinetic"]
+            if not math.isfinite(e) or e > 100 * e0:
+                return True
+    except RunError:
+        return True
+    return False
+
+
+def onset(scene, steps: int) -> tuple[float | None, float | None]:
+    """(largest stable, smallest unstable) fraction of the computed limit on LADDER."""
+    lim = time_step_limits(scene)
+    x0, v0, w0 = scene.x.copy(), scene.v.copy(), scene.w.copy()
+    stable, unstable = None, None
+    for frac in LADDER:
+        scene.x, scene.v, scene.w = x0.copy(), v0.copy(), w0.copy()
+        if blows_up(scene, frac * lim.dt_stable, steps):
+            unstable = frac
+            break
+        stable = frac
+    return stable, unstable
+
+
+@pytest.mark.parametrize("kind", ["row2", "row3", "row5", "star3", "star4", "star6", "contacts"])
+@pytest.mark.parametrize("dashpot", ["lagged", "predicted"])
+def test_small_scenes_blow_up_just_above_the_computed_limit(kind, dashpot):
+    stable, unstable = onset(small_scene(kind, dashpot), steps=4000)
+    assert stable is not None and stable >= 0.97, f"{kind}: unstable below 0.97 of the computed limit"
+    assert unstable is not None and unstable <= 1.10, f"{kind}: stable at {stable}, far above the limit"
+
+
+@pytest.mark.physics
+@pytest.mark.parametrize("deck_name", ["restructuring_input.xml", "deposition_input.xml",
+                                       "afm_necking_fraction_input.xml"])
+@pytest.mark.parametrize("dashpot", ["lagged", "predicted"])
+def test_published_scenes_blow_up_just_above_the_computed_limit(tmp_path, deck_name, dashpot):
+    _, scene = published_scene(tmp_path, deck_name)
+    if dashpot == "predicted":
+        scene.IP[p.FLAGS] &= ~p.LAGGED_DASHPOTS
+    stable, unstable = onset(scene, steps=3000)
+    assert stable is not None and stable >= 0.97
+    assert unstable is not None and unstable <= 1.10
+
+
+@pytest.mark.parametrize("deck_name", ["restructuring_input.xml", "deposition_input.xml",
+                                       "afm_necking_fraction_input.xml"])
+def test_published_decks_pass_the_check_on_dense_aggregates(tmp_path, deck_name):
+    """The published dt = 5e-14 s on primaries with up to six necks: below the limit, accepted."""
+    deck, scene = published_scene(tmp_path, deck_name)
+    lim = time_step_limits(scene)
+    assert int(lim.n_necks.max()) >= 5 and scene.dt == 5e-14
+    assert scene.dt < REFUSE_FRACTION * lim.dt_stable
+    check_time_step(scene, "warn")
+
+
+def test_refusal_names_the_limit_and_the_fix(tmp_path):
+    deck, scene = published_scene(tmp_path, "deposition_input.xml")
+    lim = time_step_limits(scene)
+    scene.P[p.DT] = 1.05 * lim.dt_stable
+    with pytest.raises(DeckError) as err:
+        check_time_step(scene, "warn")
+    text = str(err.value)
+    assert "beyond the stability limit of this aggregate" in text and f"use dt <= {lim.dt_stable:.3g} s" in text
