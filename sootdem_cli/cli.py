@@ -198,8 +198,12 @@ def _print_run_summary(summary: dict, outdir: Path) -> None:
     if summary.get("steps_done"):
         speed = summary.get("particle_steps_per_s") or 0.0
         click.echo(f"  {summary['n_particles']} primaries, {summary['steps_done']} steps in "
-                   f"{summary['wall_time_s']:.2f} s ({speed / 1e6:.2f} M particle-steps/s, "
+                   f"{summary['wall_time_s']:.2f} s of stepping ({speed / 1e6:.2f} M particle-steps/s, "
                    f"{summary.get('threads')} thread(s))")
+        t = summary.get("timings") or {}
+        if t:
+            click.echo(f"  also: set-up {t.get('setup_s', 0):.2f} s, compile {t.get('compile_s', 0):.2f} s, "
+                       f"{t.get('dumps', 0)} dumps {t.get('dumps_s', 0):.2f} s, analysis {t.get('analysis_s', 0):.2f} s")
         click.echo(f"  effects: {', '.join(summary.get('active_effects') or []) or 'none'}")
         err = summary.get("energy_balance_error")
         if err is not None:

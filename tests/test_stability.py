@@ -46,7 +46,7 @@ def published_scene(tmp_path: Path, deck_name: str, aggregate: str = "dense_150.
         shutil.copy(f, tmp_path / f.name)
     (tmp_path / "run").mkdir(exist_ok=True)
     shutil.copy(DATA / "dense" / aggregate, tmp_path / "example_aggregate.vtk")
-    shutil.copy(DATA / "dense" / aggregate, tmp_path / "run" / "particles_499.vtk")
+    shutil.copy(DATA / "dense" / aggregate.replace(".vtk", "_on_substrate.vtk"), tmp_path / "run" / "particles_499.vtk")
     deck = load_deck(tmp_path / deck_name, ["run.t_tot=2e-9"])
     return deck, run_scene(deck)
 
@@ -75,33 +75,42 @@ def small_scene(kind: str, dashpot: str):
     return make_scene({"run": {"dt": 1e-14, "dashpot": dashpot}, "neck": BOND}, x, necks=necks)
 
 
-def blows_up(scene, dt: float, steps: int, seed: int = 0) -> bool:
-    """Whether the scene at this dt stops on non-finite state or gains a hundredfold kinetic energy."""
+def kinetic_history(scene, dt: float, steps: int, seed: int = 0) -> list[float] | None:
+    """Kinetic energy every steps/10 from random velocities and spins; None if the run stops on a non-finite
+    or runaway state."""
     rng = np.random.default_rng(seed)
     scene.P[p.DT] = dt
     scene.v = rng.normal(scale=0.05, size=scene.x.shape)
     scene.w = rng.normal(scale=0.05 / R, size=scene.x.shape)
     sim = Simulation(scene, threads=1)
-    e0 = sim.energies()["kinetic"]
+    out = []
     try:
         for _ in range(10):
             sim.run(steps // 10)
-            e = sim.energies()["kinetic"]
-            if not math.isfinite(e) or e > 100 * e0:
-                return True
+            out.append(sim.energies()["kinetic"])
     except RunError:
-        return True
-    return False
+        return None
+    return out if all(math.isfinite(e) for e in out) else None
 
 
 def onset(scene, steps: int) -> tuple[float | None, float | None]:
-    """(largest stable, smallest unstable) fraction of the computed limit on LADDER."""
+    """(largest stable, smallest unstable) fraction of the computed limit on LADDER. Unstable: the run stops
+    on a non-finite or runaway state, or its kinetic energy exceeds a hundred times the largest of a run at
+    half the limit (a real scene's own motion, released contact energy or coating pull, is not growth)."""
     lim = time_step_limits(scene)
     x0, v0, w0 = scene.x.copy(), scene.v.copy(), scene.w.copy()
+
+    def history(frac):
+        scene.x, scene.v, scene.w = x0.copy(), v0.copy(), w0.copy()
+        return kinetic_history(scene, frac * lim.dt_stable, steps)
+
+    reference = history(0.5)
+    assert reference is not None, "unstable at half the computed limit"
+    ceiling = 100 * max(reference)
     stable, unstable = None, None
     for frac in LADDER:
-        scene.x, scene.v, scene.w = x0.copy(), v0.copy(), w0.copy()
-        if blows_up(scene, frac * lim.dt_stable, steps):
+        energies = history(frac)
+        if energies is None or max(energies) > ceiling:
             unstable = frac
             break
         stable = frac

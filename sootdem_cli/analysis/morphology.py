@@ -429,33 +429,37 @@ def _disc_union_area(c: np.ndarray, r: np.ndarray) -> float:
     centre_angle = np.arctan2(delta[:, 1], delta[:, 0])
     ro, rt = r[owner], r[other]
     half = np.arccos(np.clip((ro * ro + dd * dd - rt * rt) / (2.0 * ro * dd), -1.0, 1.0))
-    order = np.argsort(owner, kind="stable")
-    owner, centre_angle, half = owner[order], centre_angle[order], half[order]
-    bounds = np.searchsorted(owner, np.arange(n + 1))
     two_pi = 2.0 * np.pi
-    area = 0.0
-    for k in range(n):
-        if covered[k]:
-            continue
-        cx, cy, rk = c[k, 0], c[k, 1], r[k]
-        lo, hi = bounds[k], bounds[k + 1]
-        if lo == hi:
-            area += np.pi * rk * rk
-            continue
-        start = np.mod(centre_angle[lo:hi] - half[lo:hi], two_pi)
-        stop = start + 2.0 * half[lo:hi]
-        # Unroll intervals that wrap past 2 pi into [0, 2 pi) pieces, then merge.
-        wrap = stop > two_pi
-        s = np.concatenate((start, np.zeros(wrap.sum())))
-        e = np.concatenate((np.minimum(stop, two_pi), stop[wrap] - two_pi))
-        idx = np.argsort(s)
-        s, e = s[idx], e[idx]
-        reach = np.maximum.accumulate(e)
-        # Uncovered arcs are the gaps between the running reach of the sorted intervals.
-        gap_start = np.concatenate(([0.0], reach))
-        gap_stop = np.concatenate((s, [two_pi]))
-        open_ = gap_stop > gap_start
-        area += float(np.sum(_arc_integral(cx, cy, rk, gap_start[open_], gap_stop[open_])))
+    start = np.mod(centre_angle - half, two_pi)
+    stop = start + 2.0 * half
+    # Intervals that wrap past 2 pi are unrolled into [0, 2 pi) pieces.
+    wrap = stop > two_pi
+    owner = np.concatenate((owner, owner[wrap]))
+    s_all = np.concatenate((start, np.zeros(wrap.sum())))
+    e_all = np.concatenate((np.minimum(stop, two_pi), stop[wrap] - two_pi))
+    # All circles at once: circle k's angles are shifted by 8 k (8 > 2 pi), so one sort orders the intervals
+    # circle by circle and one running maximum is the covered reach within each circle (the reach carried
+    # over from circle k - 1 stays below 8 k). Uncovered arcs are the gaps between the reach and the next start.
+    order = np.lexsort((s_all, owner))
+    owner, s_all, e_all = owner[order], s_all[order], e_all[order]
+    base = 8.0 * owner
+    reach = np.maximum.accumulate(e_all + base)
+    gap_start = np.maximum(np.concatenate(([-np.inf], reach[:-1]))[:len(reach)], base) - base
+    gap_stop = s_all
+    last = np.ones(len(owner), dtype=bool)
+    last[:-1] = owner[1:] != owner[:-1]
+    # the arc from each circle's last reach round to 2 pi
+    gap_start = np.concatenate((gap_start, reach[last] - base[last]))
+    gap_stop = np.concatenate((gap_stop, np.full(int(last.sum()), two_pi)))
+    gap_owner = np.concatenate((owner, owner[last]))
+    open_ = gap_stop > gap_start
+    k = gap_owner[open_]
+    area = float(np.sum(_arc_integral(c[k, 0], c[k, 1], r[k], gap_start[open_], gap_stop[open_])))
+    # circles crossed by none: whole
+    crossed = np.zeros(n, dtype=bool)
+    crossed[owner] = True
+    whole = ~covered & ~crossed
+    area += float(np.pi * np.sum(r[whole] ** 2))
     return float(area)
 
 

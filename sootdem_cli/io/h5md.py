@@ -15,8 +15,11 @@ Layout::
                                    command_line
 
 Every element has its own step/time datasets (H5MD allows them to be shared by hard links; separate ones
-keep truncation on resume a per-element operation). The file is flushed after every append, so a run that
-dies leaves every frame it already reported readable.
+keep truncation on resume a per-element operation). By default the file is flushed after every append;
+with ``flush_every_s`` > 0 frames are held in memory and written together (one resize and one write per
+dataset for all of them) when the oldest is that old, on :meth:`flush` and on close. The file on disk is then
+never touched between flushes, so a run that dies leaves it as of its last flush, every frame up to it
+readable: the run driver flushes before it reports progress and before a checkpoint.
 """
 
 from __future__ import annotations
@@ -135,12 +138,18 @@ class TrajectoryWriter:
 
     def __init__(self, path: str | os.PathLike, n_particles: int, *, parameters_toml: str, version: str,
                  seed: int, command_line: str, author: str = "sootdem user", neck_capacity: int | None = None,
-                 append: bool = False):
+                 append: bool = False, flush_every_s: float = 0.0):
         import h5py
 
         self.path = Path(path)
         self.n = int(n_particles)
         self._units: dict[str, str] = {}
+        self.flush_every_s = float(flush_every_s)
+        self._pending: list[dict] = []
+        self._pending_bytes = 0
+        self._pending_since = 0.0
+        self._last_step = None
+        self._handles: dict[str, list] = {}
         if append:
             if not self.path.exists():
                 raise FileNotFoundError(f"cannot resume: trajectory {self.path} does not exist")
@@ -214,33 +223,29 @@ class TrajectoryWriter:
             group.attrs["unit"] = unit
         return group
 
-    @staticmethod
-    def _append(group, step, time, value) -> None:
-        steps = group["step"]
-        count = steps.shape[0]
-        if count and int(steps[count - 1]) >= int(step):
-            raise ValueError(f"{group.name}: step {int(step)} does not come after the last written step "
-                             f"{int(steps[count - 1])} (resuming? call truncate_after first)")
-        for name in ("step", "time", "value"):
-            group[name].resize(count + 1, axis=0)
-        steps[count] = step
-        group["time"][count] = time
-        group["value"][count] = value
-
-    @staticmethod
-    def _append_many(group, steps_new: np.ndarray, times_new: np.ndarray, values: np.ndarray) -> None:
-        steps = group["step"]
-        count = steps.shape[0]
+    def _append_many(self, group, steps_new: np.ndarray, times_new: np.ndarray, values: np.ndarray) -> None:
         m = steps_new.shape[0]
         if m == 0:
             return
-        if np.any(np.diff(steps_new) <= 0) or (count and int(steps[count - 1]) >= int(steps_new[0])):
-            raise ValueError(f"{group.name}: steps must increase (resuming? call truncate_after first)")
-        for name in ("step", "time", "value"):
-            group[name].resize(count + m, axis=0)
-        steps[count:] = steps_new
-        group["time"][count:] = times_new
-        group["value"][count:] = values
+        # Dataset handles and the last written step, kept per element: h5py's name lookups cost more than the
+        # writes for the small datasets of a frame (observables).
+        held = self._handles.get(group.name)
+        if held is None:
+            steps_ds, times_ds, values_ds = group["step"], group["time"], group["value"]
+            count = steps_ds.shape[0]
+            held = [steps_ds, times_ds, values_ds, count, int(steps_ds[count - 1]) if count else None]
+            self._handles[group.name] = held
+        steps_ds, times_ds, values_ds, count, last = held
+        if np.any(np.diff(steps_new) <= 0) or (last is not None and last >= int(steps_new[0])):
+            raise ValueError(f"{group.name}: step {int(steps_new[0])} does not come after the last written step "
+                             f"{last if last is not None else '-'} (resuming? call truncate_after first)")
+        for ds in (steps_ds, times_ds, values_ds):
+            ds.resize(count + m, axis=0)
+        steps_ds[count:] = steps_new
+        times_ds[count:] = times_new
+        values_ds[count:] = values
+        held[3] = count + m
+        held[4] = int(steps_new[-1])
 
     def _neck_group(self, capacity: int):
         created = NECKS not in self.file
@@ -269,12 +274,17 @@ class TrajectoryWriter:
     # ---------------------------------------------------------------------------------------------------
     # public API
 
+    # Frames held at most this many bytes before they are written, whatever flush_every_s says.
+    MAX_PENDING_BYTES = 64 << 20
+
     def append_frame(self, step: int, time: float, positions, velocities=None, angular_velocities=None,
                      radius=None, ids=None, necks=None, neck_data: Mapping[str, Any] | None = None,
                      observables: Mapping[str, Any] | None = None, *, forces=None,
                      unit: Mapping[str, str] | None = None) -> None:
         """Append one frame. Arrays are SI (m, m s-1, rad s-1, N); ``necks`` (K,2) with ``neck_data`` rows
         aligned to them; ``observables`` are scalars or small 1-D arrays sampled at this frame."""
+        import time as clock
+
         n = self.n
         per_particle = (("position", positions, (n, 3), np.float64),
                         ("velocity", velocities, (n, 3), np.float64),
@@ -282,39 +292,83 @@ class TrajectoryWriter:
                         ("force", forces, (n, 3), np.float64),
                         ("radius", radius, (n,), np.float64),
                         ("id", ids, (n,), np.int64))
+        last = self._pending[-1]["step"] if self._pending else self._last_step
+        if last is not None and int(step) <= last:
+            raise ValueError(f"step {int(step)} does not come after the last appended step {last} "
+                             f"(resuming? call truncate_after first)")
+        frame: dict[str, Any] = {"step": int(step), "time": float(time), "particles": {}, "necks": None,
+                                 "neck_data": {}, "observables": {}, "unit": unit}
         for name, data, shape, dtype in per_particle:
             if data is None:
                 continue
-            arr = np.asarray(data, dtype=dtype)
+            arr = np.array(data, dtype=dtype)
             if arr.shape != shape:
                 raise ValueError(f"{name} has shape {arr.shape}, expected {shape}")
-            group = self._element(f"{PARTICLES}/{name}", shape, dtype, self.PARTICLE_UNITS[name])
-            self._append(group, step, time, arr)
+            frame["particles"][name] = arr
         if necks is not None:
-            pairs = np.asarray(necks, dtype=np.int64).reshape(-1, 2)
-            k = pairs.shape[0]
-            self._grow_necks(max(k, self.neck_capacity or 0))
-            cap = self.neck_capacity
-            row = np.full((cap, 2), -1, dtype=np.int64)
-            row[:k] = pairs
-            self._append(self.file[NECKS], step, time, row)
+            pairs = np.array(necks, dtype=np.int64).reshape(-1, 2)
+            frame["necks"] = pairs
             for name, values in (neck_data or {}).items():
-                vals = np.asarray(values, dtype=np.float64).reshape(-1)
-                if vals.size != k:
-                    raise ValueError(f"neck data '{name}' has {vals.size} values for {k} necks")
-                uname = (unit or {}).get(name, observable_unit(name, self.NECK_DATA_UNITS))
-                group = self._element(f"{NECK_DATA}/{_check_name(name)}", (cap,), np.float64, uname,
-                                      fill=np.nan, growable_axis1=True)
-                if group["value"].shape[1] < cap:
-                    group["value"].resize(cap, axis=1)
-                data = np.full(group["value"].shape[1], np.nan)
-                data[:k] = vals
-                self._append(group, step, time, data)
+                vals = np.array(values, dtype=np.float64).reshape(-1)
+                if vals.size != pairs.shape[0]:
+                    raise ValueError(f"neck data '{name}' has {vals.size} values for {pairs.shape[0]} necks")
+                frame["neck_data"][_check_name(name)] = vals
         elif neck_data:
             raise ValueError("neck_data given without necks")
-        if observables:
-            self._observables(step, time, observables, unit, flush=False)
-        self.file.flush()
+        for name, value in (observables or {}).items():
+            arr = np.array(value, dtype=np.float64)
+            if arr.ndim > 1:
+                raise ValueError(f"observable '{name}' must be a scalar or a 1-D array per sample")
+            frame["observables"][_check_name(name)] = arr
+        if not self._pending:
+            self._pending_since = clock.monotonic()
+        self._pending.append(frame)
+        self._last_step = frame["step"]
+        self._pending_bytes += sum(a.nbytes for a in frame["particles"].values())
+        if (self.flush_every_s <= 0.0 or self._pending_bytes > self.MAX_PENDING_BYTES
+                or clock.monotonic() - self._pending_since >= self.flush_every_s):
+            self.flush()
+
+    def _write_pending(self) -> None:
+        """Write the held frames: per dataset one resize and one write for all of them."""
+        frames, self._pending, self._pending_bytes = self._pending, [], 0
+        if not frames:
+            return
+        steps = np.array([f["step"] for f in frames], dtype=np.int64)
+        times = np.array([f["time"] for f in frames], dtype=np.float64)
+        for name in frames[0]["particles"]:
+            have = [k for k, f in enumerate(frames) if name in f["particles"]]
+            values = np.stack([frames[k]["particles"][name] for k in have])
+            group = self._element(f"{PARTICLES}/{name}", values.shape[1:], values.dtype, self.PARTICLE_UNITS[name])
+            self._append_many(group, steps[have], times[have], values)
+        necked = [k for k, f in enumerate(frames) if f["necks"] is not None]
+        if necked:
+            self._grow_necks(max(max(frames[k]["necks"].shape[0] for k in necked), self.neck_capacity or 0))
+            cap = self.neck_capacity
+            rows = np.full((len(necked), cap, 2), -1, dtype=np.int64)
+            for r, k in enumerate(necked):
+                rows[r, :frames[k]["necks"].shape[0]] = frames[k]["necks"]
+            self._append_many(self.file[NECKS], steps[necked], times[necked], rows)
+            names = dict.fromkeys(name for k in necked for name in frames[k]["neck_data"])
+            for name in names:
+                have = [k for k in necked if name in frames[k]["neck_data"]]
+                unit = frames[have[0]]["unit"] or {}
+                uname = unit.get(name, observable_unit(name, self.NECK_DATA_UNITS))
+                group = self._element(f"{NECK_DATA}/{name}", (cap,), np.float64, uname, fill=np.nan,
+                                      growable_axis1=True)
+                if group["value"].shape[1] < cap:
+                    group["value"].resize(cap, axis=1)
+                data = np.full((len(have), group["value"].shape[1]), np.nan)
+                for r, k in enumerate(have):
+                    vals = frames[k]["neck_data"][name]
+                    data[r, :vals.size] = vals
+                self._append_many(group, steps[have], times[have], data)
+        names = dict.fromkeys(name for f in frames for name in f["observables"])
+        for name in names:
+            have = [k for k, f in enumerate(frames) if name in f["observables"]]
+            self._observables(steps[have], times[have], {name: np.stack([frames[k]["observables"][name]
+                                                                         for k in have])},
+                              frames[have[0]]["unit"], flush=False)
 
     def append_observables(self, step, time, values: Mapping[str, Any],
                            unit: Mapping[str, str] | None = None) -> None:
@@ -323,6 +377,7 @@ class TrajectoryWriter:
         ``step`` and ``time`` are scalars (one sample) or 1-D arrays of M samples, in which case every value is
         an (M,) or (M, D) array; batching keeps a force curve of 10^4 points from costing 10^4 flushes.
         """
+        self._write_pending()
         self._observables(step, time, values, unit, flush=True)
 
     def _observables(self, step, time, values, unit, flush: bool) -> None:
@@ -342,12 +397,15 @@ class TrajectoryWriter:
                 self._append_many(group, steps.astype(np.int64), np.asarray(time, dtype=np.float64).reshape(-1),
                                   arr)
             else:
-                self._append(group, int(steps), float(time), arr)
+                self._append_many(group, steps.reshape(1).astype(np.int64), np.array([float(time)]), arr[None])
         if flush:
             self.file.flush()
 
     def truncate_after(self, step: int) -> None:
         """Drop every sample with a step greater than ``step`` from every element."""
+        self.flush()
+        self._last_step = None
+        self._handles.clear()
         groups = []
 
         def visit(name, obj):
@@ -365,11 +423,13 @@ class TrajectoryWriter:
         self.file.flush()
 
     def flush(self) -> None:
+        """Write the held frames and flush the file: everything appended so far is then readable."""
+        self._write_pending()
         self.file.flush()
 
     def close(self) -> None:
         if getattr(self, "file", None) is not None and self.file.id.valid:
-            self.file.flush()
+            self.flush()
             self.file.close()
 
     def __enter__(self) -> "TrajectoryWriter":

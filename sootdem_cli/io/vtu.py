@@ -166,14 +166,16 @@ class FrameSeries:
     def _write_mesh(self, relpath: str, mesh, step: int | None = None, time: float | None = None) -> None:
         import meshio
 
-        with atomic_path(self.outdir / relpath) as tmp:
+        # Frames are new files, renamed into place: a killed run cannot leave half of one; not synced (fsync
+        # per frame cost more than writing it), the collections are synced when the series closes.
+        with atomic_path(self.outdir / relpath, durable=False) as tmp:
             meshio.write(tmp, mesh, file_format="vtu", binary=self.binary)
             if step is not None:
                 _add_field_data(tmp, step, time)
 
-    def _write_collections(self, names) -> None:
+    def _write_collections(self, names, durable: bool = False) -> None:
         for name in names:
-            atomic_write_text(self._pvd_path(name), _pvd_text(self._series[name]))
+            atomic_write_text(self._pvd_path(name), _pvd_text(self._series[name]), durable=durable)
 
     # ---------------------------------------------------------------------------------------------------
 
@@ -247,8 +249,9 @@ class FrameSeries:
         self._write_collections(list(self._series))
 
     def close(self) -> None:
-        # Collections are already complete after every frame; nothing is buffered.
-        pass
+        # Collections are complete after every frame; closing writes them once more, synced to disk.
+        if self.n_frames:
+            self._write_collections(list(self._series), durable=True)
 
     def __enter__(self) -> "FrameSeries":
         return self

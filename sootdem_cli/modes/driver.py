@@ -37,42 +37,85 @@ CHECKPOINT = "checkpoint.h5"
 CHUNK_WALL_SECONDS = 0.5
 
 
-class Progress:
-    """One status line on stderr: simulated time, steps per second, time left."""
+class RunLog:
+    """What a run says while it runs: on stderr a bar in a terminal, else a line every LINE_EVERY_S (a batch
+    log); the same lines, every LINE_EVERY_S, in OUTDIR/run.log (appended, so a resumed run continues it)."""
 
-    def __init__(self, quiet: bool, total_steps: int, dt: float):
-        self.quiet = quiet or not sys.stderr.isatty() and not _force_progress()
+    LINE_EVERY_S = 10.0
+    BAR_EVERY_S = 0.5
+
+    def __init__(self, quiet: bool, total_steps: int, dt: float, path: Path | None, before_line=None):
+        self.before_line = before_line  # called before a progress line: what it reports is then on disk
+        self.quiet = quiet
+        self.bar = not quiet and (sys.stderr.isatty() or _force_progress())
         self.total = total_steps
         self.dt = dt
         self.t0 = time.perf_counter()
         self.step0 = None
-        self.last = 0.0
+        self.last_bar = 0.0
+        self.last_line = self.t0
+        self.bar_open = False
+        self.file = open(path, "a", encoding="utf-8") if path is not None else None
 
-    def update(self, step: int, force: bool = False):
-        if self.quiet:
-            return
+    def say(self, text: str, stderr: bool = True):
+        """One line to run.log (time-stamped) and, unless quiet, to stderr."""
+        if stderr and not self.quiet:
+            self._end_bar()
+            sys.stderr.write(text + "\n")
+            sys.stderr.flush()
+        if self.file is not None:
+            self.file.write(time.strftime("%Y-%m-%d %H:%M:%S ") + text + "\n")
+            self.file.flush()
+
+    def status(self, step: int, energy_error: float | None) -> str:
+        now = time.perf_counter()
+        rate = (step - self.step0) / max(now - self.t0, 1e-9) if self.step0 is not None else 0.0
+        left = (self.total - step) / rate if rate > 0 else math.inf
+        eta = f"ETA {left:.0f} s" if math.isfinite(left) else "ETA ..."
+        energy = f"energy balance {energy_error:.1e}" if energy_error is not None else "energy balance -"
+        return (f"step {step}/{self.total} ({100.0 * step / max(self.total, 1):.0f} %), t = {step * self.dt:.3e} s, "
+                f"{rate:.0f} steps/s, {eta}, {energy}")
+
+    def update(self, step: int, energy_error: float | None = None, force: bool = False):
         now = time.perf_counter()
         if self.step0 is None:
             self.step0 = step
-        if not force and now - self.last < 0.5:
-            return
-        self.last = now
-        rate = (step - self.step0) / max(now - self.t0, 1e-9)
-        left = (self.total - step) / rate if rate > 0 else float("inf")
-        frac = step / max(self.total, 1)
-        bar = "#" * int(30 * frac)
-        eta = f"{left:6.0f} s left" if math.isfinite(left) else "  ... s left"
-        sys.stderr.write(f"\r[{bar:<30}] t = {step * self.dt:.3e} s  {rate:9.0f} steps/s  {eta}")
-        sys.stderr.flush()
+            self.t0 = now
+        if force or now - self.last_line >= self.LINE_EVERY_S:
+            self.last_line = now
+            if self.before_line is not None:
+                self.before_line()
+            self.say(self.status(step, energy_error), stderr=not self.bar)
+        if self.bar and (force or now - self.last_bar >= self.BAR_EVERY_S):
+            self.last_bar = now
+            frac = step / max(self.total, 1)
+            sys.stderr.write(f"\r[{'#' * int(30 * frac):<30}] {self.status(step, energy_error)}  ")
+            sys.stderr.flush()
+            self.bar_open = True
+
+    def _end_bar(self):
+        if self.bar_open:
+            sys.stderr.write("\n")
+            self.bar_open = False
 
     def close(self):
-        if not self.quiet:
-            sys.stderr.write("\n")
+        self._end_bar()
+        if self.file is not None:
+            self.file.close()
+            self.file = None
 
 
 def _force_progress() -> bool:
     import os
     return os.environ.get("SOOTDEM_PROGRESS") == "1"
+
+
+def engine_cache_is_warm() -> bool:
+    """Whether numba's cache (sootdem/__init__.py) already holds the compiled time loop for this machine."""
+    import os
+
+    folder = os.environ.get("NUMBA_CACHE_DIR")
+    return bool(folder) and any(Path(folder).rglob("loop.advance-*.nbi"))
 
 
 class _StopSignal:
@@ -126,6 +169,10 @@ class ModeRun:
         self.n_frames = 0
         self.energy0 = None
         self.energy_scale = 0.0
+        self.last_observables: dict = {}
+        # Wall time of the run's parts in this process (summary.json "timings").
+        self.timings = {"setup_s": 0.0, "compile_s": 0.0, "stepping_s": 0.0, "analysis_s": 0.0, "dumps_s": 0.0,
+                        "final_s": 0.0, "dumps": 0}
 
     # -- hooks ---------------------------------------------------------------------------------------
     def build_scene(self):
@@ -162,14 +209,36 @@ class ModeRun:
 
     # -- the run -------------------------------------------------------------------------------------
     def run(self, resume: bool = False) -> dict:
+        started = time.perf_counter()
         self.outdir.mkdir(parents=True, exist_ok=True)
+        self.log = log = RunLog(self.quiet, self.n_steps, self.dt, self.outdir / "run.log",
+                                before_line=self._flush_outputs)
+        log.say(f"sootdem {__version__} {self.mode}: {' '.join(self.argv) if self.argv else self.deck.path}",
+                stderr=False)
         scene = self.build_scene()
+        from sootdem_cli.deck.derived import mts_warnings
         from sootdem_cli.scene.checks import check_time_step
 
-        self.messages.extend(check_time_step(scene, self.deck.get("run", "dt_check", "warn"),
-                                             file=self.deck.source("run", "dt") or self.deck.path))
+        policy = self.deck.get("run", "dt_check", "warn")
+        warnings = check_time_step(scene, policy, file=self.deck.source("run", "dt") or self.deck.path)
+        warnings += mts_warnings(self.deck) if policy != "off" else []
+        for line in warnings:
+            log.say(f"warning: {line}")
+        self.messages.extend(warnings)
         threads = int(self.deck.get("run", "threads", 0) or 0)
+        cold = not engine_cache_is_warm()
+        if cold:
+            log.say("compiling the engine once for this machine, about a minute")
+        self.timings["setup_s"] += time.perf_counter() - started
+        t0 = time.perf_counter()
         self.sim = sim = Simulation(scene, threads=threads)
+        self.timings["compile_s"] = sim.load_time_loop() + (time.perf_counter() - t0 if cold else 0.0)
+        if cold:
+            log.say(f"compiled in {time.perf_counter() - t0:.0f} s (cached for the next runs)")
+        else:
+            # Loading the cached machine code and building the neighbour list: part of the set-up.
+            self.timings["setup_s"] += time.perf_counter() - t0 - self.timings["compile_s"]
+        t0 = time.perf_counter()
         self.scene = scene
         if resume:
             self._load_checkpoint(sim)
@@ -180,7 +249,8 @@ class ModeRun:
         vtu_on = bool(self.deck.get("output", "vtu", True))
         self.traj = (TrajectoryWriter(self.outdir / "trajectory.h5", scene.n, parameters_toml=self.deck.to_toml(),
                                       version=__version__, seed=self.seed, command_line=command,
-                                      neck_capacity=max(len(scene.necks), 1), append=resume)
+                                      neck_capacity=max(len(scene.necks), 1), append=resume,
+                                      flush_every_s=RunLog.LINE_EVERY_S)
                      if h5_on else None)
         self.frames = FrameSeries(self.outdir, append=resume) if vtu_on else None
         if resume:
@@ -188,34 +258,45 @@ class ModeRun:
                 self.traj.truncate_after(sim.step)
             if self.frames is not None:
                 self.frames.truncate_after(sim.step)
-        progress = Progress(self.quiet, self.n_steps, self.dt)
+        self.timings["setup_s"] += time.perf_counter() - t0
+        self.stepping_before = sim.wall_time
+        self.steps_before = sim.step
         try:
             with _StopSignal() as stop_signal:
                 if not resume:
                     self._dump(sim)
-                self._loop(sim, progress, stop_signal)
+                self._loop(sim, log, stop_signal)
         except RunError as err:
             self.status = "failed"
             self.messages.append(str(err))
             self._close_writers()
             self._write_summary(sim, final=True)
-            progress.close()
+            log.say(f"failed: {err}", stderr=False)
+            log.close()
             raise
-        progress.close()
         self._close_writers()
         if self.status == "interrupted":
             self._write_summary(sim, final=False)
+            log.say(f"interrupted by {self.stop_reason} at step {sim.step}", stderr=False)
+            log.close()
             raise RunError(f"run interrupted by {self.stop_reason} at step {sim.step}; everything up to it is "
                            f"saved: continue with `sootdem resume {self.outdir}`")
+        t0 = time.perf_counter()
         self.finish(sim)
         self._write_final_state(sim)
+        self.timings["final_s"] += time.perf_counter() - t0
         summary = self._write_summary(sim, final=True)
         ckpt = self.outdir / CHECKPOINT
         if ckpt.exists():
             ckpt.unlink()
+        t = summary.get("timings") or {}
+        log.say(f"done: {summary['steps_done']} steps; stepping {t.get('stepping_s', 0):.2f} s, output "
+                f"{t.get('dumps_s', 0):.2f} s, analysis {t.get('analysis_s', 0):.2f} s, set-up "
+                f"{t.get('setup_s', 0):.2f} s, compile {t.get('compile_s', 0):.2f} s", stderr=False)
+        log.close()
         return summary
 
-    def _loop(self, sim: Simulation, progress: Progress, stop_signal: _StopSignal):
+    def _loop(self, sim: Simulation, log: RunLog, stop_signal: _StopSignal):
         check = self.check_every()
         chunk = 200
         while sim.step < self.n_steps:
@@ -234,7 +315,7 @@ class ModeRun:
                 # (from the steps this chunk really ran: one cut short at a dump would inflate the estimate).
                 if elapsed > 0 and done > 0:
                     chunk = int(min(max(done * CHUNK_WALL_SECONDS / elapsed, 10), 10_000_000))
-                progress.update(sim.step)
+                log.update(sim.step, self._energy_error())
                 if done < n:  # the force record is full: nothing more can be recorded
                     self.status = "completed"
                     self.stop_reason = "force record full"
@@ -259,9 +340,13 @@ class ModeRun:
                 self.stop_reason = reason
                 self.messages.append(f"stopped at t = {sim.time:.4e} s: {reason}")
                 break
-        progress.update(sim.step, force=True)
+        log.update(sim.step, self._energy_error(), force=True)
 
     # -- output --------------------------------------------------------------------------------------
+    def _energy_error(self):
+        """The energy balance error of the last dump (computing the ledger between dumps would cost steps)."""
+        return self.last_observables.get("energy_balance_error")
+
     def _ledger(self, sim: Simulation) -> dict:
         e = sim.energies()
         if self.energy0 is None:
@@ -278,6 +363,7 @@ class ModeRun:
         return e
 
     def _dump(self, sim: Simulation):
+        t0 = time.perf_counter()
         s = sim.state
         obs = self._ledger(sim)
         necks = sim.alive_necks()
@@ -288,24 +374,39 @@ class ModeRun:
         self.last_observables = obs
         neck_data = self.neck_data(sim)
         ids = np.arange(sim.n)
-        if self.traj is not None:
-            self.traj.append_frame(sim.step, sim.time, s.x, s.v, s.w, s.radius, ids, necks=necks,
-                                   neck_data=neck_data, observables=obs)
-        if self.frames is not None and (self.n_frames % self.vtu_every == 0 or sim.step >= self.n_steps):
+        vtu_due = self.frames is not None and (self.n_frames % self.vtu_every == 0 or sim.step >= self.n_steps)
+        if vtu_due:
             counts = np.bincount(necks.ravel(), minlength=sim.n) if len(necks) else np.zeros(sim.n, np.int64)
             touching = pairs_within_gap(s.x, s.radius, 0.1 * self.r_part)
             coordination = (np.bincount(touching.ravel(), minlength=sim.n) if len(touching)
                             else np.zeros(sim.n, np.int64))
+        t1 = time.perf_counter()
+        self.timings["analysis_s"] += t1 - t0
+        if self.traj is not None:
+            self.traj.append_frame(sim.step, sim.time, s.x, s.v, s.w, s.radius, ids, necks=necks,
+                                   neck_data=neck_data, observables=obs)
+        if vtu_due:
             self.frames.write(sim.step, sim.time, s.x, s.radius, s.v, s.w, ids,
                               point_data={"neck_count": counts.astype(np.float64),
                                           "coordination": coordination.astype(np.float64),
                                           "fixed": s.fixed.astype(np.float64)},
                               necks=necks, neck_data=neck_data, meshes=self.meshes(sim))
         self.n_frames += 1
+        self.timings["dumps"] += 1
+        self.timings["dumps_s"] += time.perf_counter() - t1
+
+    def _flush_outputs(self):
+        """Frames held by the trajectory writer go to disk (before progress is reported, and checkpoints)."""
+        if getattr(self, "traj", None) is not None:
+            t0 = time.perf_counter()
+            self.traj.flush()
+            self.timings["dumps_s"] += time.perf_counter() - t0
 
     def _close_writers(self):
         if getattr(self, "traj", None) is not None:
+            t0 = time.perf_counter()
             self.traj.close()
+            self.timings["dumps_s"] += time.perf_counter() - t0
             self.traj = None
         if getattr(self, "frames", None) is not None:
             close = getattr(self.frames, "close", None)
@@ -329,8 +430,10 @@ class ModeRun:
                            strengths=agg.neck_strengths)
 
     def summary(self, sim: Simulation, final: bool) -> dict:
+        # Stepping only: the time loop's own wall time (compile, set-up and output are in "timings").
         wall = sim.wall_time
         steps = sim.step
+        timings = dict(self.timings, stepping_s=wall - getattr(self, "stepping_before", 0.0))
         energies = self._ledger(sim) if sim is not None else {}
         outputs = sorted(str(f.relative_to(self.outdir)) for f in self.outdir.iterdir()
                          if f.is_file() and f.name != "summary.json")
@@ -340,6 +443,7 @@ class ModeRun:
             "t_end": sim.time, "status": self.status if final or self.status != "completed" else "running",
             "stop_reason": self.stop_reason, "message": "; ".join(self.messages),
             "wall_time_s": wall, "particle_steps_per_s": (sim.n * steps / wall) if wall > 0 else None,
+            "timings": timings,
             "threads": sim.threads, "active_effects": self.scene.active_effects(),
             "counters": sim.counters(), "energies": energies,
             "energy_balance_error": energies.get("energy_balance_error"),
@@ -354,6 +458,7 @@ class ModeRun:
 
     # -- checkpoints ---------------------------------------------------------------------------------
     def _save_checkpoint(self, sim: Simulation):
+        self._flush_outputs()  # a resume truncates the trajectory to the checkpoint: it must hold all before it
         arrays = sim.checkpoint_arrays()
         extra = {"energy0": self.energy0, "energy_scale": self.energy_scale, "n_frames": self.n_frames,
                  "threads": sim.threads, "wall_time": sim.wall_time, "mode": self.extra_state()}

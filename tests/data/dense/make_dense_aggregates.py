@@ -8,6 +8,9 @@ surface gaps spread over about 0 to 1.4 nm: below neck.d_crit = 1 nm they become
 neck.remove_gaps), above it they count as contacts within 0.1 r (coordination) but carry no neck.
 
 Files are legacy VTK polydata in units of r_part, as the published decks read them (aggregate_type "vtk").
+dense_150_on_substrate.vtk is grown the same way within two lattice layers and lifted so that its lower layer
+touches the plane z = 0: a deposited aggregate, as the AFM deck reads one (run/particles_499.vtk, a
+deposition output), flat enough that the tip, lowered over any unhindered primary, starts clear of the others.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ def fcc_neighbours() -> np.ndarray:
     return np.array(out)
 
 
-def grow(n: int, seed: int) -> np.ndarray:
+def grow(n: int, seed: int, layers: int | None = None) -> np.ndarray:
     rng = np.random.default_rng(seed)
     steps = fcc_neighbours()
     sites = {(0, 0, 0)}
@@ -40,7 +43,7 @@ def grow(n: int, seed: int) -> np.ndarray:
     while len(order) < n:
         base = order[rng.integers(len(order))]
         cand = tuple(np.add(base, steps[rng.integers(len(steps))]))
-        if cand in sites:
+        if cand in sites or (layers is not None and not 0 <= cand[2] < layers):
             continue
         near = [tuple(np.add(cand, s)) for s in steps]
         near = [s for s in near if s in sites]
@@ -83,3 +86,8 @@ if __name__ == "__main__":
         x = grow(n, seed)
         write_vtk(here / name, x)
         print(name, stats(x), file=sys.stderr)
+        if n == 150:
+            flat = grow(n, seed, layers=2)
+            flat[:, 2] += 1.0 - flat[:, 2].min()
+            write_vtk(here / "dense_150_on_substrate.vtk", flat)
+            print("dense_150_on_substrate.vtk", stats(flat), file=sys.stderr)
