@@ -39,9 +39,14 @@ def runner():
     return CliRunner()
 
 
+# Three touching primaries in a row (legacy VTK, units of r_part): `check` judges dt on the scene they make.
+ROW_VTK = ("# vtk DataFile Version 3.0\nrow\nASCII\nDATASET POLYDATA\nPOINTS 3 double\n"
+           "0 0 0\n2 0 0\n4 0 0\n")
+
+
 @pytest.fixture
 def deck(tmp_path):
-    (tmp_path / "agg.vtk").write_text("")
+    (tmp_path / "agg.vtk").write_text(ROW_VTK)
     path = tmp_path / "example.toml"
     path.write_text(DECK)
     return path
@@ -95,12 +100,6 @@ def test_check_lists_only_the_effect_tables_present(runner, deck):
     result = runner.invoke(main, ["check", str(bare), "--set", "vdw.A=2e-19"])
     assert result.exit_code == 0, result.output
     assert "effects: vdw\n" in result.stdout and "[vdw] (effect on)" in result.stdout
-
-
-def test_check_warns_about_dt_but_exits_zero(runner, deck):
-    result = runner.invoke(main, ["check", str(deck), "--set", "run.dt=5e-13", "--set", "run.dt_check=error"])
-    assert result.exit_code == 0
-    assert "warning: run.dt = 5e-13 s" in result.stdout
 
 
 @pytest.mark.parametrize("args, key", [
@@ -190,19 +189,31 @@ def test_run_failures_exit_1_without_traceback(runner, deck, monkeypatch):
     assert result.exit_code == 1 and "Traceback" in result.stderr
 
 
-def test_run_dt_check_error_stops_before_running(runner, deck, monkeypatch):
-    called = []
-    monkeypatch.setattr(sootdem_cli.modes, "run_deck", lambda *a, **k: called.append(1) or {})
-    # 0.36 of the neck sliding spring's critical step (nu dt = 1.5): refused with dt_check = "error", a warning otherwise
-    result = runner.invoke(main, ["run", str(deck), "--set", "run.dt=1.2e-13", "--set", "run.dt_check=error"])
-    assert result.exit_code == 2 and "run.dt" in result.stderr and not called
-    result = runner.invoke(main, ["run", str(deck), "--set", "run.dt=1.2e-13"])
-    assert result.exit_code == 0 and called and "warning: run.dt" in result.stderr
-    # beyond the stability limit: refused whatever the policy, with the safe dt
-    called.clear()
-    result = runner.invoke(main, ["run", str(deck), "--set", "run.dt=5e-13"])
-    assert result.exit_code == 2 and "stability limit" in result.stderr and "use dt <=" in result.stderr
-    assert not called
+def test_run_and_check_give_one_dt_verdict(runner, deck, tmp_path):
+    """`check` and `run` judge dt by the same function on the same scene (a necked row of three): both
+    refuse a dt beyond its stability limit with the same message, before any step; with dt_check = "error"
+    both refuse a stable but inaccurate dt, which otherwise runs with a warning."""
+    from sootdem_cli.deck.load import load_deck
+    from sootdem_cli.modes import run_scene
+    from sootdem_cli.scene.checks import time_step_limits
+
+    lim = time_step_limits(run_scene(load_deck(deck)))
+    assert lim.dt_accurate < lim.dt_stable
+    beyond, inaccurate = 1.05 * lim.dt_stable, 0.5 * (lim.dt_accurate + lim.dt_stable)
+    said = []
+    for command in ("check", "run"):
+        out = ["-o", str(tmp_path / "out")] if command == "run" else []
+        result = runner.invoke(main, [command, str(deck), *out, "--set", f"run.dt={beyond}"])
+        assert result.exit_code == 2 and "beyond the stability limit of this aggregate" in result.stderr
+        assert f"use dt <= {lim.dt_stable:.3g} s" in result.stderr
+        said.append(result.stderr.split("error: ")[-1])
+        result = runner.invoke(main, [command, str(deck), *out, "--set", f"run.dt={inaccurate}",
+                                      "--set", "run.dt_check=error"])
+        assert result.exit_code == 2 and "run.dt" in result.stderr
+    assert said[0] == said[1]
+    assert not (tmp_path / "out" / "trajectory.h5").exists()
+    result = runner.invoke(main, ["check", str(deck), "--set", f"run.dt={inaccurate}"])
+    assert result.exit_code == 0 and "warning: run.dt" in result.output and "accurate dt <=" in result.output
 
 
 def test_convert(runner, tmp_path):

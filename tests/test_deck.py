@@ -8,7 +8,7 @@ import tomllib
 import pytest
 
 from sootdem_cli.deck import schema
-from sootdem_cli.deck.derived import (dt_warnings, enforce_dt_check, format_report, particle_mass,
+from sootdem_cli.deck.derived import (enforce_dt_check, pair_probes, format_report, particle_mass,
                                       stability_report)
 from sootdem_cli.deck.load import load_deck, parse_override
 from sootdem_cli.errors import DeckError
@@ -442,25 +442,30 @@ def test_stability_report_numbers(deck_dir):
     assert gn["zeta"] == pytest.approx(zeta)
     assert gn["restitution"] == pytest.approx(math.exp(-math.pi * zeta / math.sqrt(1 - zeta ** 2)))
     assert dampers["neck.gamma_n_bond"]["zeta"] > 1 and dampers["neck.gamma_n_bond"]["restitution"] == 0.0
-    assert dt_warnings(deck) == []
+    assert enforce_dt_check(deck) == []
 
 
 def test_wall_springs_and_dt_warnings(deck_dir):
+    from sootdem_cli.scene.checks import time_step_limits
+
     deck = load_deck(write(deck_dir, "d.toml", BASE + "[contact]\n[neck]\n[substrate]\n"), ["run.dt=5e-13"])
     rep = stability_report(deck)
     springs = {s["key"]: s for s in rep["springs"]}
     assert springs["substrate.k_n"]["omega"] == pytest.approx(math.sqrt(1e4 / rep["mass"]))
     assert springs["substrate.k_t"]["omega"] == pytest.approx(math.sqrt(3.5e4 / rep["mass"]))
-    warnings = dt_warnings(deck)
-    assert len(warnings) == 2
-    assert "neck.k_t_bond" in warnings[0] and "safe dt" in warnings[0]
-    assert "nu*dt" in warnings[1] and "neck.gamma_n_bond" in warnings[1]
-    assert rep["safe_dt"] < 1e-13
-    ok = load_deck(deck.path, [f"run.dt={rep['safe_dt'] * 0.999}"])
-    assert dt_warnings(ok) == []
+    # The deck-level verdict is the scene check on two primaries (necked, in contact, on the substrate): 5e-13 s
+    # is beyond even their limit, whatever the policy but "off"
+    with pytest.raises(DeckError) as info:
+        enforce_dt_check(deck)
+    assert info.value.key == "run.dt" and "beyond the stability limit" in str(info.value)
+    limit = min(time_step_limits(probe).dt_stable for probe in pair_probes(deck))
+    assert 5e-14 < limit < 1.5e-13
+    warnings = enforce_dt_check(load_deck(deck.path, [f"run.dt={0.99 * limit}"]))
+    assert len(warnings) == 1 and "accurate dt <=" in warnings[0]
+    assert enforce_dt_check(load_deck(deck.path, ["run.dt=5e-14"])) == []
     assert enforce_dt_check(load_deck(deck.path, ["run.dt=5e-13", 'run.dt_check="off"'])) == []
     with pytest.raises(DeckError) as info:
-        enforce_dt_check(load_deck(deck.path, ["run.dt=5e-13", "run.dt_check=error"]))
+        enforce_dt_check(load_deck(deck.path, [f"run.dt={0.99 * limit}", "run.dt_check=error"]))
     assert info.value.key == "run.dt"
 
 
@@ -469,14 +474,14 @@ def test_report_has_only_the_springs_present(deck_dir):
     deck = load_deck(write(deck_dir, "d.toml", BASE), ["run.dt=5e-13"])
     rep = stability_report(deck)
     assert rep["springs"] == [] and rep["dampers"] == [] and rep["spring_tables"] == []
-    assert rep["stiffest"] is None and rep["safe_dt"] == math.inf and dt_warnings(deck) == []
+    assert rep["stiffest"] is None and rep["safe_dt"] == math.inf and enforce_dt_check(deck) == []
     assert "springs: none" in format_report(rep)
     # Only [contact]: the neck springs that used to be implied are gone from the report and the warnings.
     deck = load_deck(write(deck_dir, "e.toml", BASE + "[contact]\n"), ["run.dt=5e-13"])
     rep = stability_report(deck)
     assert {s["key"] for s in rep["springs"]} == {f"contact.k_{m}" for m in "ntro"}
     assert rep["stiffest"] == "contact.k_t" and "springs: none" not in format_report(rep)
-    assert all("neck." not in w for w in dt_warnings(deck))
+    assert all("_bond" not in w and "1 necks" not in w for w in enforce_dt_check(deck))
     # Only [tip] (a wall) in an AFM deck.
     text = BASE.replace('"restructure"', '"afm"').split("[coating]")[0] + "[tip]\n"
     rep = stability_report(load_deck(write(deck_dir, "f.toml", text)))

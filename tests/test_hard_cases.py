@@ -222,7 +222,7 @@ def test_dt_at_0_9_of_the_critical_step_is_accepted_and_a_necked_pair_stays_boun
     with every spring excited (omega dt = 1.8 in the stiffest mode) stays finite, bounded and together."""
     deck, dt_crit = pair_at_fraction_of_critical_dt(tmp_path, 0.9)
     warnings = enforce_dt_check(deck)
-    assert len(warnings) == 1 and "0.90 of the critical step" in warnings[0]
+    assert len(warnings) == 1 and "omega dt = 1.80" in warnings[0] and "accurate dt <=" in warnings[0]
     v, w = random_motion(2, seed=1, speed=0.1, spin=1e7)
     sim = Simulation(make_scene({"run": {"dt": 0.9 * dt_crit, "max_speed": 0.0}, "neck": bond(1e5)}, chain(2), v=v,
                                 w=w, necks=chain_necks(2)))
@@ -248,13 +248,13 @@ def test_dt_at_0_9_of_the_pair_critical_step_is_refused_for_a_necked_row_of_thre
 
 
 def test_dt_at_1_1_of_the_critical_step_is_refused_before_running(tmp_path):
-    """dt = 1.1 of the critical step: refused before running (DeckError, exit 2) with run.dt, the stiffest
-    spring and the safe dt in the message; no trajectory is written."""
+    """dt = 1.1 of the critical step: refused before running (DeckError, exit 2) with run.dt, the primary
+    whose mode is unstable and the safe dt in the message; no trajectory is written."""
     deck, dt_crit = pair_at_fraction_of_critical_dt(tmp_path, 1.1)
     with pytest.raises(DeckError) as err:
         run_deck(deck, tmp_path / "out", quiet=True)
     text = str(err.value)
-    assert "run.dt" in text and "1.10 of the critical step of neck.k_t_bond" in text
+    assert "run.dt" in text and "stable only for dt <" in text and "around primary" in text
     assert "fix: use dt <=" in text
     assert not (tmp_path / "out" / "trajectory.h5").exists()
     result = CliRunner().invoke(main, ["run", str(tmp_path / "dt1.1.toml"), "-o", str(tmp_path / "cli"), "--quiet"])

@@ -9,10 +9,13 @@ with 1 to 6 springs of one kind (necked rows and stars, a row of touching contac
 random velocities and spins (every mode excited) and is called unstable when it stops on non-finite state or
 its kinetic energy grows a hundredfold.
 
-Measured on the shared 2-core machine (2026-12-18): every scene is stable at 0.97 of the computed limit and
-blows up at 1.03 of it or below 1.10 (the stars and the dense aggregates, whose fastest mode mixes springs of
-different kinds, between 1.03 and 1.10): the limit is exact to a few per cent, so the check refuses at
-REFUSE_FRACTION = 1 of it, and the margin left is the ladder's step, 3 %.
+Measured on the shared 2-core machine (2026-12-18), ladder 0.90, 0.97, 1.03, 1.10, 1.25 of the computed limit:
+every scene, small or published, lagged or predicted, is stable at 0.97 and blows up at 1.03. The limit is
+exact to the ladder's +-3 %, so the check refuses above REFUSE_FRACTION = 1 of it (a stated margin of 3 %
+either way: a run between 1 and 1.03 may be refused though stable, one between 0.97 and 1 accepted though
+unstable, where the engine stops it with a diagnostic). The published dt = 5e-14 s is 0.82 (restructuring),
+0.86 (deposition) and 0.88 (AFM) of the limit on these aggregates with lagged dashpots, as published; with
+predicted dashpots it is 1.56-1.66 of it, and refused.
 """
 
 from __future__ import annotations
@@ -122,7 +125,7 @@ def onset(scene, steps: int) -> tuple[float | None, float | None]:
 def test_small_scenes_blow_up_just_above_the_computed_limit(kind, dashpot):
     stable, unstable = onset(small_scene(kind, dashpot), steps=4000)
     assert stable is not None and stable >= 0.97, f"{kind}: unstable below 0.97 of the computed limit"
-    assert unstable is not None and unstable <= 1.10, f"{kind}: stable at {stable}, far above the limit"
+    assert unstable is not None and unstable <= 1.03, f"{kind}: stable at {stable}, above the limit"
 
 
 @pytest.mark.physics
@@ -135,7 +138,7 @@ def test_published_scenes_blow_up_just_above_the_computed_limit(tmp_path, deck_n
         scene.IP[p.FLAGS] &= ~p.LAGGED_DASHPOTS
     stable, unstable = onset(scene, steps=3000)
     assert stable is not None and stable >= 0.97
-    assert unstable is not None and unstable <= 1.10
+    assert unstable is not None and unstable <= 1.03
 
 
 @pytest.mark.parametrize("deck_name", ["restructuring_input.xml", "deposition_input.xml",

@@ -52,9 +52,10 @@ def check_start_overlaps(x: np.ndarray, radius: np.ndarray, limit: float = MAX_S
 # ((z + 1) / 2 times the pair) assumes: that count refused the published deposition deck on 5-necked
 # primaries that run stably.
 #
-# Measured (tests/test_stability.py, dt ladder 0.90, 0.97, 1.03, 1.10, 1.25 of this limit): every scene is stable
-# at 0.97 and blows up by 1.10, so the check refuses above REFUSE_FRACTION = 1 of the limit; the margin is the
-# +-3 % of the ladder around it, on the side of contacts that close during a run.
+# Measured (tests/test_stability.py, dt ladder 0.90, 0.97, 1.03, 1.10, 1.25 of this limit, 2026-12-18): necked rows
+# and stars of 1 to 6 springs, contacts, and the published decks' scenes on dense aggregates (up to six necks),
+# lagged and predicted dashpots, are all stable at 0.97 and blow up at 1.03. The check refuses above
+# REFUSE_FRACTION = 1 of the limit: the margin is the ladder's +-3 %.
 REFUSE_FRACTION = 1.0
 ACCURATE_OMEGA_DT = 0.6
 
