@@ -17,7 +17,6 @@ See ``shared/docs/afm_paper_targets.md``. Sign and unit conventions (all SI):
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import find_peaks
 
 __all__ = ["extract_features", "estimate_noise", "default_min_drop", "tension_area", "synthetic_sawtooth"]
 
@@ -149,6 +148,8 @@ def extract_features(z, force, *, noise: float | None = None, min_drop: float | 
     e_total = float(cum_area[-1]) if has_tension else None
     if fr.size < 3 or not has_tension or min_drop <= 0.0:
         return _empty_result(i0, noise, min_drop, e_total)
+
+    from scipy.signal import find_peaks  # 0.5-3 s to import: only when a force curve is analysed
 
     peaks, _ = find_peaks(-fr, prominence=min_drop)
     peaks = peaks[fr[peaks] <= -min_drop]

@@ -11,12 +11,12 @@ from pathlib import Path
 from sootdem_cli.errors import DeckError
 
 
-def _registry() -> dict:
-    # Imported lazily so that `sootdem --help` and deck checks never pay for compiling the engine.
-    from sootdem_cli.modes import afm, deform, deposit, generate, neck, restructure
+def _mode_module(mode: str):
+    # Imported lazily, one mode only, so that `sootdem --help` and deck checks never pay for compiling the
+    # engine and a run pays only for its own mode's imports.
+    import importlib
 
-    return {"generate": generate.run, "neck": neck.run, "deposit": deposit.run, "deform": deform.run,
-            "afm": afm.run, "restructure": restructure.run}
+    return importlib.import_module(f"sootdem_cli.modes.{mode}") if mode in MODE_NAMES else None
 
 
 MODE_NAMES = ("generate", "neck", "deposit", "deform", "afm", "restructure")
@@ -25,20 +25,20 @@ MODE_NAMES = ("generate", "neck", "deposit", "deform", "afm", "restructure")
 def run_scene(deck):
     """The scene `sootdem run` builds from this deck (nothing run, nothing written), or None for the modes
     that step no dynamics (neck, tunable generation): `sootdem check` judges the time step on it."""
-    from sootdem_cli.modes import afm, deform, deposit, generate, restructure
-
     if deck.mode == "generate" and deck.get("generate", "method", "dem") == "tunable":
         return None
-    runs = {"generate": generate.GenerateRun, "deposit": deposit.DepositRun, "deform": deform.DeformRun,
-            "afm": afm.AfmRun, "restructure": restructure.RestructureRun}
-    run = runs.get(deck.mode)
-    return run(deck, Path(deck.path).parent, quiet=True).build_scene() if run is not None else None
+    classes = {"generate": "GenerateRun", "deposit": "DepositRun", "deform": "DeformRun", "afm": "AfmRun",
+               "restructure": "RestructureRun"}
+    if deck.mode not in classes:
+        return None
+    run = getattr(_mode_module(deck.mode), classes[deck.mode])
+    return run(deck, Path(deck.path).parent, quiet=True).build_scene()
 
 
 def run_deck(deck, outdir: Path, quiet: bool = False, argv: list[str] | None = None, resume: bool = False) -> dict:
     # The time step is judged once, by the driver, on the scene it builds (scene/checks.py).
-    runners = _registry()
-    runner = runners.get(deck.mode)
+    module = _mode_module(deck.mode)
+    runner = getattr(module, "run", None)
     if runner is None:
         raise DeckError(f"mode '{deck.mode}' is not available in this version of sootdem",
                         file=deck.path, key="mode", fix="use one of: " + ", ".join(MODE_NAMES))
