@@ -55,6 +55,7 @@ def run(deck: Path, out: Path, overrides: list[str]) -> dict:
     summary = json.loads((out / "summary.json").read_text())
     t = dict(summary.get("timings") or {})
     t["startup_s"] = wall - sum(t.get(k, 0.0) for k in PARTS if k != "startup_s")
+    t.setdefault("dumps", 0)
     return {"deck": deck.name, "process_s": wall, "n": summary["n_particles"], "steps": summary["steps_done"],
             "dumps": t.get("dumps", 0), "speed": summary.get("particle_steps_per_s") or 0.0, **t}
 
@@ -67,10 +68,11 @@ def table(rows: list[dict]) -> None:
         if "error" in r:
             print(f"{r['deck']:<34} failed: {r['error']}")
             continue
+        # Modes without dynamics (neck, tunable generation) time nothing of their own: all is start-up.
+        cells = [(f"{r[k]:.2f}s" if k in r else "-").rjust(8 if k == "stepping_s" else 7) for k in
+                 ("startup_s", "setup_s", "compile_s", "stepping_s", "dumps_s", "analysis_s", "final_s")]
         print(f"{r['deck']:<34} {r['n']:>4} {r['steps']:>7} {r['dumps']:>5} {r['process_s']:>7.2f}s "
-              + " ".join(f"{r[k]:>7.2f}s" if k != "stepping_s" else f"{r[k]:>8.2f}s" for k in
-                         ("startup_s", "setup_s", "compile_s", "stepping_s", "dumps_s", "analysis_s", "final_s"))
-              + f" {r['speed'] / 1e6:>8.2f}")
+              + " ".join(cells) + f" {r['speed'] / 1e6:>8.2f}")
 
 
 def targets(rows: list[dict]) -> None:
@@ -82,7 +84,7 @@ def targets(rows: list[dict]) -> None:
         print(f"  {what:<70} {value:>9.4g}{unit} (target < {limit:g}{unit}) {verdict}")
 
     for r in ok:
-        if r["deck"] in PUBLISHED or r["deck"] in EXAMPLES:
+        if "setup_s" in r:
             line(f"{r['deck']}: cached start-up + set-up [s]", r["startup_s"] + r["setup_s"] + r["compile_s"], 1.0)
     for r in ok:
         if r["n"] >= 100 and r["dumps"]:
@@ -105,6 +107,7 @@ def main() -> None:
     ap.add_argument("--n-dumps", type=int, default=50, help="dumps of every run (default 50)")
     ap.add_argument("--full", action="store_true", help="the examples as shipped (t_tot and dumps of the deck)")
     ap.add_argument("--repeat", type=int, default=1, help="runs per deck; the fastest process is kept")
+    ap.add_argument("--json", type=Path, help="also write the measurements to this file")
     args = ap.parse_args()
     short = [f"run.t_tot={args.t_tot}", f"run.n_dumps={args.n_dumps}"]
     with tempfile.TemporaryDirectory(prefix="sootdem-e2e-") as tmp:
@@ -134,6 +137,8 @@ def main() -> None:
             print(f"  ran {deck.name}: {best['process_s']:.2f} s", file=sys.stderr, flush=True)
     print(f"\nwhole `sootdem run` processes, t_tot = {'as shipped' if args.full else args.t_tot} "
           f"({time.strftime('%Y-%m-%d')}, {os.cpu_count()} CPUs)\n")
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=1))
     table(rows)
     targets(rows)
 

@@ -211,8 +211,17 @@ class ModeRun:
     def run(self, resume: bool = False) -> dict:
         started = time.perf_counter()
         self.outdir.mkdir(parents=True, exist_ok=True)
-        self.log = log = RunLog(self.quiet, self.n_steps, self.dt, self.outdir / "run.log",
-                                before_line=self._flush_outputs)
+        self.log = RunLog(self.quiet, self.n_steps, self.dt, self.outdir / "run.log", before_line=self._flush_outputs)
+        try:
+            return self._run(resume, started)
+        except DeckError as err:
+            self.log.say(f"refused: {err}", stderr=False)
+            raise
+        finally:
+            self.log.close()
+
+    def _run(self, resume: bool, started: float) -> dict:
+        log = self.log
         log.say(f"sootdem {__version__} {self.mode}: {' '.join(self.argv) if self.argv else self.deck.path}",
                 stderr=False)
         scene = self.build_scene()
@@ -272,13 +281,11 @@ class ModeRun:
             self._close_writers()
             self._write_summary(sim, final=True)
             log.say(f"failed: {err}", stderr=False)
-            log.close()
             raise
         self._close_writers()
         if self.status == "interrupted":
             self._write_summary(sim, final=False)
             log.say(f"interrupted by {self.stop_reason} at step {sim.step}", stderr=False)
-            log.close()
             raise RunError(f"run interrupted by {self.stop_reason} at step {sim.step}; everything up to it is "
                            f"saved: continue with `sootdem resume {self.outdir}`")
         t0 = time.perf_counter()
@@ -293,7 +300,6 @@ class ModeRun:
         log.say(f"done: {summary['steps_done']} steps; stepping {t.get('stepping_s', 0):.2f} s, output "
                 f"{t.get('dumps_s', 0):.2f} s, analysis {t.get('analysis_s', 0):.2f} s, set-up "
                 f"{t.get('setup_s', 0):.2f} s, compile {t.get('compile_s', 0):.2f} s", stderr=False)
-        log.close()
         return summary
 
     def _loop(self, sim: Simulation, log: RunLog, stop_signal: _StopSignal):
