@@ -11,7 +11,7 @@ import h5py
 import numpy as np
 import pytest
 
-from sootdem_cli.io.h5md import TrajectoryReader, TrajectoryWriter, observable_unit
+from sootdem_cli.io.h5md import TrajectoryReader, TrajectoryWriter, default_author, observable_unit
 
 N = 5
 DECK = 'mode = "deform"\n[run]\ndt = 1e-14\n'
@@ -47,11 +47,14 @@ def test_layout(tmp_path):
     _write(p, range(3))
     with h5py.File(p, "r") as f:
         assert list(f["h5md"].attrs["version"]) == [1, 1]
-        assert f["h5md/author"].attrs["name"] == "sootdem user"
+        assert f["h5md/author"].attrs["name"] == default_author() != ""
+        units = f["h5md/modules/units"]
+        assert list(units.attrs["version"]) == [1, 0] and units.attrs["system"] == "SI"
+        assert f["particles/trajectory"] == f["particles/primaries"]  # one group, two names
         assert f["h5md/creator"].attrs["name"] == "sootdem" and f["h5md/creator"].attrs["version"] == "0.1.0"
         box = f["particles/primaries/box"]
         assert box.attrs["dimension"] == 3 and [b.decode() for b in box.attrs["boundary"]] == ["none"] * 3
-        units = {"position": "m", "velocity": "m s-1", "angular_velocity": "rad s-1", "radius": "m"}
+        units = {"position": "nm", "velocity": "m s-1", "angular_velocity": "rad s-1", "radius": "m"}
         for name, unit in units.items():
             g = f[f"particles/primaries/{name}"]
             assert g["value"].attrs["unit"] == unit
@@ -77,7 +80,7 @@ def test_layout(tmp_path):
         obs = f["observables"]
         assert obs["kinetic_energy/value"].shape == (3,) and obs["kinetic_energy/value"].attrs["unit"] == "J"
         assert obs["radius_of_gyration/value"].attrs["unit"] == "m"
-        assert obs["neck_count/value"].attrs["unit"] == ""
+        assert "unit" not in obs["neck_count/value"].attrs and "unit" not in obs["neck_count"].attrs  # dimensionless
         assert obs["center_of_mass/value"].shape == (3, 3)
         assert list(obs["kinetic_energy/step"][()]) == [0, 100, 200]
 
@@ -97,8 +100,10 @@ def test_reader(tmp_path):
             expected = _frame(k)
             got = r.frame(k)
             assert got["step"] == expected["step"]
-            for key in ("positions", "velocities", "angular_velocities", "radius", "ids", "necks"):
+            for key in ("velocities", "angular_velocities", "radius", "ids", "necks"):
                 assert np.array_equal(got[key], expected[key]), key
+            # stored in nm, returned in m: equal to the last bit or two
+            np.testing.assert_allclose(got["positions"], expected["positions"], rtol=1e-15, atol=0)
             for name, values in expected["neck_data"].items():
                 assert np.array_equal(got["neck_data"][name], values)
         assert r.frame(-1)["step"] == 200
@@ -186,7 +191,7 @@ def test_flushed_frames_survive_a_crash(tmp_path):
                    timeout=60)
     with TrajectoryReader(p) as r:
         assert r.n_frames == 2
-        assert np.array_equal(r.frame(1)["positions"], _frame(1)["positions"])
+        np.testing.assert_allclose(r.frame(1)["positions"], _frame(1)["positions"], rtol=1e-15, atol=0)
         assert r.observable("kinetic_energy")[0].tolist() == [0, 100]
 
 

@@ -102,7 +102,7 @@ def test_vtk_round_trip_and_reference_compatibility(tmp_path):
     p = tmp_path / "agg.vtk"
     write_aggregate(p, agg, r_part=R)
     text = p.read_text().splitlines()
-    assert text[0] == "# vtk DataFile Version 4.0" and text[2] == "ASCII" and text[3] == "DATASET POLYDATA"
+    assert text[0] == "# vtk DataFile Version 4.0" and text[2] == "ASCII" and text[3] == "DATASET UNSTRUCTURED_GRID"
     assert text[4] == f"POINTS {agg.n} double"
     back = read_aggregate(p, r_part=R)
     assert np.allclose(back.positions, agg.positions, rtol=1e-14, atol=0)
@@ -391,9 +391,10 @@ def test_neck_vtk_round_trip(tmp_path):
     assert pairs.tolist() == [[0, 1], [1, 2], [3, 4], [4, 5]]
     assert s.tolist() == [1.0, 2.0, 4.0, 5.0]
     text = p.read_text()
-    # Both orders of every bond, as flat indices of the 6x6 matrix, ascending.
-    conn = text.split("connections 2 4 int\n")[1].splitlines()[0].split()
-    assert [int(c) for c in conn] == sorted([1, 6, 8, 13, 22, 27, 29, 34])
+    # One line cell per neck between the primary centres, in row-major order.
+    cells = text.split("CELLS 4 12\n")[1].splitlines()[:4]
+    assert cells == ["2 0 1", "2 1 2", "2 3 4", "2 4 5"]
+    assert "CELL_TYPES 4\n3\n3\n3\n3\n" in text
     pairs, s, extra = read_neck_vtk(p, 6, fields=True)
     assert np.allclose(extra["normals"].reshape(-1, 3), [[1, 0, 0]] * 4)
 

@@ -226,7 +226,10 @@ def _plot_energies(run: _Run):
             if p in obs and np.any(obs[p][1] != 0.0):
                 curves.append((p, obs[p], dict(style, ls="--")))
 
-    add("kinetic", _KINETIC_PARTS, lw=1.4)
+    # Kinetic energy gets its own log-scaled panel: next to a potential or dissipated energy it is often
+    # several decades smaller and would lie flat on the zero line of a shared linear axis.
+    kinetic = [(name, obs[name]) for name in ("kinetic",) + _KINETIC_PARTS
+               if name in obs and np.any(obs[name][1] > 0.0)]
     # Potential components are what tells one effect from another, so they are drawn individually; the sum
     # only when no component is non-zero (or none was written).
     parts = [p for p in _POTENTIAL_PARTS if p in obs and np.any(obs[p][1] != 0.0)]
@@ -239,15 +242,27 @@ def _plot_energies(run: _Run):
     if "energy_total" in obs:
         curves.append(("energy_total", obs["energy_total"], dict(lw=1.8, color="k", ls=":")))
     balance = obs.get("energy_balance_error")
-    if not curves and balance is None:
+    if not curves and not kinetic and balance is None:
         return None
 
-    fig = _figure((8.0, 6.4 if (curves and balance is not None) else 4.2))
-    n_panels = int(bool(curves)) + int(balance is not None)
+    n_panels = int(bool(kinetic)) + int(bool(curves)) + int(balance is not None)
+    fig = _figure((8.0, 1.6 + 2.4 * n_panels))
     axes = fig.subplots(n_panels, 1, sharex=True, squeeze=False)[:, 0]
-    all_t = np.concatenate([c[1][0] for c in curves] + ([balance[0]] if balance is not None else []))
+    all_t = np.concatenate([c[1][0] for c in curves] + [tv[0] for _, tv in kinetic]
+                           + ([balance[0]] if balance is not None else []))
     tf, tlabel = _prefix(all_t, "s")
     i = 0
+    if kinetic:
+        ax = axes[i]
+        i += 1
+        for k, (name, (t, v)) in enumerate(kinetic):
+            positive = v > 0.0
+            ax.plot(t[positive] / tf, v[positive], label=name, lw=1.4 if k == 0 else 1.0,
+                    ls="-" if k == 0 else "--")
+        ax.set_yscale("log")
+        ax.set_ylabel("kinetic energy (J)")
+        ax.legend(fontsize=7, loc="best", framealpha=0.8)
+        ax.grid(alpha=0.3, which="both")
     if curves:
         ax = axes[i]
         i += 1
@@ -276,12 +291,16 @@ def _plot_energies(run: _Run):
 
 
 _MORPHOLOGY = (("radius_of_gyration", "R_g (nm)", 1e-9), ("coordination_number", "coordination number", 1.0),
-               ("neck_count", "neck count", 1.0), ("convexity_3d", "convexity 3-D", 1.0),
-               ("convexity_2d_mean", "convexity 2-D (mean)", 1.0))
+               ("n_clusters", "number of clusters", 1.0), ("neck_count", "neck count", 1.0),
+               ("convexity_3d", "convexity 3-D", 1.0), ("convexity_2d_mean", "convexity 2-D (mean)", 1.0))
 
 
 def _plot_morphology(run: _Run):
     obs = run.observables(name for name, _, _ in _MORPHOLOGY)
+    if "n_clusters" in obs and "neck_count" in obs and not np.any(obs["neck_count"][1]):
+        # generate: clusters stick without necks, so the neck count is a flat zero and the cluster count
+        # is what tells how far the aggregation went.
+        del obs["neck_count"]
     present = [m for m in _MORPHOLOGY if m[0] in obs]
     if not present:
         return None

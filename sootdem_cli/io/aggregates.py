@@ -411,18 +411,35 @@ def read_aggregate(path: str | os.PathLike, type: str | None = None, units: str 
     return agg
 
 
-def _parse_vtk_data(toks: _Tokens, n_points: int) -> dict[str, np.ndarray]:
-    """Parse the legacy-VTK sections after POINTS; returns the POINT_DATA arrays by name (flattened)."""
+def _parse_vtk_data(toks: _Tokens, n_points: int, cells: dict | None = None) -> dict[str, np.ndarray]:
+    """Parse the legacy-VTK sections after POINTS; returns the POINT_DATA arrays by name (flattened).
+
+    ``cells``, if given, receives the cell lists (``"cells"``: list of index arrays, ``"types"``: VTK cell
+    types of an unstructured grid) and the CELL_DATA arrays (``"data"``: name -> array).
+    """
     arrays: dict[str, np.ndarray] = {}
+    cell_arrays: dict[str, np.ndarray] = {}
     context_count = n_points
     in_points = True
     while not toks.at_end():
         key = toks.next("a section keyword")
         upper = key.upper()
-        if upper in ("VERTICES", "LINES", "POLYGONS", "TRIANGLE_STRIPS"):
-            toks.integer(f"the {upper} cell count")
+        if upper in ("VERTICES", "LINES", "POLYGONS", "TRIANGLE_STRIPS", "CELLS"):
+            count = toks.integer(f"the {upper} cell count")
             size = toks.integer(f"the {upper} size")
-            toks.numbers(size, f"{upper} connectivity", integer=True)
+            flat = toks.numbers(size, f"{upper} connectivity", integer=True)
+            if cells is not None:
+                out, at = [], 0
+                for _ in range(count):
+                    m = int(flat[at]) if at < flat.size else 0
+                    out.append(flat[at + 1:at + 1 + m])
+                    at += 1 + m
+                cells.setdefault("cells", []).extend(out)
+        elif upper == "CELL_TYPES":
+            count = toks.integer("the CELL_TYPES count")
+            types = toks.numbers(count, "CELL_TYPES", integer=True)
+            if cells is not None:
+                cells["types"] = types
         elif upper in ("POINT_DATA", "CELL_DATA"):
             context_count = toks.integer(f"the {upper} count")
             in_points = upper == "POINT_DATA"
@@ -437,8 +454,7 @@ def _parse_vtk_data(toks: _Tokens, n_points: int) -> dict[str, np.ndarray]:
                 integer = dtype in ("int", "long", "short", "char", "unsigned_int", "unsigned_long",
                                     "unsigned_short", "unsigned_char", "vtkidtype", "bit")
                 values = toks.numbers(ncomp * ntup, f"field '{name}'", integer=integer)
-                if in_points:
-                    arrays[name] = values.reshape(ntup, ncomp) if ncomp > 1 else values
+                (arrays if in_points else cell_arrays)[name] = values.reshape(ntup, ncomp) if ncomp > 1 else values
         elif upper in ("SCALARS", "VECTORS", "NORMALS"):
             name = toks.next(f"the {upper} name")
             toks.next(f"the data type of '{name}'")
@@ -452,11 +468,13 @@ def _parse_vtk_data(toks: _Tokens, n_points: int) -> dict[str, np.ndarray]:
                     toks.next("LOOKUP_TABLE")
                     toks.next("the lookup table name")
             values = toks.numbers(ncomp * context_count, f"{upper.lower()} '{name}'")
-            if in_points:
-                arrays[name] = values.reshape(context_count, ncomp) if ncomp > 1 else values
+            (arrays if in_points else cell_arrays)[name] = (values.reshape(context_count, ncomp) if ncomp > 1
+                                                            else values)
         else:
             # The reference reader ignores everything after the points; so do we for what we do not know.
             break
+    if cells is not None:
+        cells["data"] = cell_arrays
     return arrays
 
 
@@ -823,28 +841,48 @@ def _vtk_text(path: Path, agg: Aggregate, r_part: float) -> str:
     from sootdem_cli import __version__
 
     n = agg.n
-    scaled = agg.positions / r_part
-    out = ["# vtk DataFile Version 4.0",
-           f"sootdem {__version__} aggregate: {n} primaries, lengths in units of r_part = {r_part!r} m",
-           "ASCII", "DATASET POLYDATA", f"POINTS {n} double"]
-    out.extend(f"{_fmt(x)} {_fmt(y)} {_fmt(z)}" for x, y, z in scaled)
-    out.append("")
-    # Vertex cells make ParaView draw the points without a Glyph filter; the reference reader stops
-    # reading after the coordinates, so anything from here on is invisible to it.
-    out.append(f"VERTICES {n} {2 * n}")
-    out.extend(f"1 {i}" for i in range(n))
-    out.append("")
-    fields = [("radius", agg.radii / r_part)]
+    # An unstructured grid, not the reference's POLYDATA: meshio reads only unstructured grids, and the
+    # reference reader skips the DATASET line and stops after the coordinates, so it reads either.
+    out = _vtk_grid_head(f"sootdem {__version__} aggregate: {n} primaries, lengths in units of r_part = "
+                         f"{r_part!r} m", agg.positions / r_part)
+    # Vertex cells make ParaView draw the points without a Glyph filter.
+    out += _vtk_cells([[i] for i in range(n)], 1)
+    fields = [("radius", 1, agg.radii / r_part)]
     if agg.velocities is not None:
-        fields.append(("v", np.linalg.norm(agg.velocities, axis=1)))
+        fields += [("v", 1, np.linalg.norm(agg.velocities, axis=1)), ("velocity", 3, agg.velocities)]
     if agg.angular_velocities is not None:
-        fields.append(("omega", np.linalg.norm(agg.angular_velocities, axis=1)))
-    out.append(f"POINT_DATA {n}")
-    out.append(f"FIELD FieldData {len(fields)}")
-    for name, values in fields:
-        out.append(f"{name} 1 {n} double")
-        out.append(" ".join(_fmt(v) for v in values))
+        fields += [("omega", 1, np.linalg.norm(agg.angular_velocities, axis=1)),
+                   ("angular_velocity", 3, agg.angular_velocities)]
+    out += _vtk_fields("POINT_DATA", n, fields)
     return "\n".join(out) + "\n"
+
+
+def _vtk_grid_head(title: str, points: np.ndarray) -> list[str]:
+    n = points.shape[0]
+    out = ["# vtk DataFile Version 4.0", title, "ASCII", "DATASET UNSTRUCTURED_GRID", f"POINTS {n} double"]
+    out.extend(f"{_fmt(x)} {_fmt(y)} {_fmt(z)}" for x, y, z in points)
+    out.append("")
+    return out
+
+
+def _vtk_cells(cells: list, cell_type: int) -> list[str]:
+    """CELLS and CELL_TYPES of an unstructured grid whose cells all have one type (1 vertex, 3 line)."""
+    size = sum(1 + len(c) for c in cells)
+    out = [f"CELLS {len(cells)} {size}"]
+    out.extend(" ".join(str(int(v)) for v in (len(c), *c)) for c in cells)
+    out += [f"CELL_TYPES {len(cells)}", *([str(cell_type)] * len(cells)), ""]
+    return out
+
+
+def _vtk_fields(section: str, count: int, fields: list) -> list[str]:
+    """A POINT_DATA or CELL_DATA section of (name, components, values) FIELD arrays."""
+    if not fields:
+        return []
+    out = [f"{section} {count}", f"FIELD FieldData {len(fields)}"]
+    for name, ncomp, values in fields:
+        out.append(f"{name} {ncomp} {count} double")
+        out.append(" ".join(_fmt(v) for v in np.asarray(values, dtype=np.float64).reshape(-1)))
+    return out
 
 
 def _mackowski_text(path: Path, agg: Aggregate, r_part: float) -> str:
@@ -928,13 +966,19 @@ def _sorted_necks(necks) -> tuple[np.ndarray, np.ndarray]:
 
 def write_neck_vtk(path: str | os.PathLike, positions: np.ndarray, necks: np.ndarray, r_part: float,
                    strengths: np.ndarray | None = None,
-                   energies: np.ndarray | dict[str, np.ndarray] | None = None) -> None:
-    """Write the reference's neck VTK: midpoints, normals, the bond-matrix ``connections``, optional fields.
+                   energies: np.ndarray | dict[str, np.ndarray] | None = None,
+                   radii: np.ndarray | None = None) -> None:
+    """Write the necks as line cells between the primary centres (legacy VTK unstructured grid).
 
-    Necks are written in row-major (i<j) order, as the reference does, and ``strengths``/``energies`` are
-    permuted with them. ``energies`` is one (K,) array (field ``energies``) or a dict of named (K,) arrays
-    (e.g. ``energies``, ``energies_normal``, ``energies_tangential_rolling_torsional``). Unlike the
-    reference's energy variant, every field header starts on its own line.
+    Points are the N primary centres in units of ``r_part`` (as in ``final.vtk``, so the two overlay), with
+    point data ``radius`` (in r_part) when ``radii`` is given; each neck is one line cell with cell data
+    ``normals`` (unit vectors from i to j), ``strengths`` (J) and the named ``energies`` (J). Necks are
+    written in row-major (i<j) order and their data permuted with them. ``energies`` is one (K,) array
+    (field ``energies``) or a dict of named (K,) arrays.
+
+    Unlike the reference's neck dump (the K midpoints as points and the bond matrix in a ``connections``
+    field, no cells), ParaView, meshio and pyvista draw and read these lines; :func:`read_neck_vtk`
+    reads both layouts, the reference's own reader only its own (docs/differences.md).
     """
     from sootdem_cli import __version__
 
@@ -948,39 +992,30 @@ def write_neck_vtk(path: str | os.PathLike, positions: np.ndarray, necks: np.nda
         raise ValueError("a neck joins a particle to itself")
     if k > 1 and (np.diff(pairs, axis=0) == 0).all(axis=1).any():
         raise ValueError("a neck is listed twice")
-    xi, xj = positions[pairs[:, 0]], positions[pairs[:, 1]]
-    mid = 0.5 * (xi + xj) / r_part
-    d = xj - xi
+    d = positions[pairs[:, 1]] - positions[pairs[:, 0]]
     norm = np.linalg.norm(d, axis=1, keepdims=True)
     normals = np.divide(d, norm, out=np.zeros_like(d), where=norm > 0)
-    flat = np.sort(np.concatenate([pairs[:, 0] * n + pairs[:, 1], pairs[:, 1] * n + pairs[:, 0]]))
 
-    fields: list[tuple[str, int, str, np.ndarray]] = [("normals", 3, "double", normals.reshape(-1)),
-                                                     ("connections", 2, "int", flat)]
+    fields: list[tuple[str, int, np.ndarray]] = [("normals", 3, normals)]
     if strengths is not None:
         s = np.asarray(strengths, dtype=np.float64).reshape(-1)
         if s.size != k:
             raise ValueError(f"{s.size} strengths for {k} necks")
-        fields.append(("strengths", 1, "double", s[order]))
+        fields.append(("strengths", 1, s[order]))
     if energies is not None:
         named = energies if isinstance(energies, dict) else {"energies": energies}
         for name, values in named.items():
             e = np.asarray(values, dtype=np.float64).reshape(-1)
             if e.size != k:
                 raise ValueError(f"{e.size} values of '{name}' for {k} necks")
-            fields.append((name, 1, "double", e[order]))
+            fields.append((name, 1, e[order]))
 
-    out = ["# vtk DataFile Version 4.0",
-           f"sootdem {__version__} necks: {k} bonds between {n} primaries, midpoints in units of r_part",
-           "ASCII", "DATASET POLYDATA", f"POINTS {k} double",
-           " ".join(f"{_fmt(c)}" for c in mid.reshape(-1)), "", f"POINT_DATA {k}",
-           f"FIELD FieldData {len(fields)}"]
-    for name, ncomp, dtype, values in fields:
-        out.append(f"{name} {ncomp} {k} {dtype}")
-        if dtype == "int":
-            out.append(" ".join(str(int(v)) for v in values))
-        else:
-            out.append(" ".join(_fmt(v) for v in values))
+    out = _vtk_grid_head(f"sootdem {__version__} necks: {k} bonds between {n} primaries, lengths in units of "
+                         f"r_part = {r_part!r} m", positions / r_part)
+    out += _vtk_cells(pairs.tolist(), 3)
+    out += _vtk_fields("CELL_DATA", k, fields if k else [])
+    if radii is not None:
+        out += _vtk_fields("POINT_DATA", n, [("radius", 1, np.broadcast_to(radii, (n,)) / r_part)])
     atomic_write_text(path, "\n".join(out) + "\n")
 
 
@@ -999,7 +1034,11 @@ def read_neck_vtk(path: str | os.PathLike, n_particles: int, *, fields: bool = F
     n = int(n_particles)
     text = _read_text(p)
     toks, k, _mid = _vtk_points(p, text)
-    arrays = _parse_vtk_data(toks, k)
+    cells: dict = {}
+    arrays = _parse_vtk_data(toks, k, cells)
+    lines = [c for c in cells.get("cells", []) if len(c) == 2]
+    if "cells" in cells and "connections" not in arrays:
+        return _necks_from_cells(p, n, k, lines, cells["data"], fields)
     if "connections" not in arrays:
         raise DeckError("no 'connections' field", file=p,
                         fix="a neck VTK lists its bonds in a FIELD array 'connections 2 K int'")
@@ -1036,6 +1075,27 @@ def read_neck_vtk(path: str | os.PathLike, n_particles: int, *, fields: bool = F
     if fields:
         extra = {name: np.asarray(v) for name, v in arrays.items() if name not in ("connections", "strengths")}
         return pairs, strengths, extra
+    return pairs, strengths
+
+
+def _necks_from_cells(p: Path, n: int, n_points: int, lines: list, data: dict, fields: bool):
+    """The necks of a neck VTK written as line cells between the primary centres."""
+    if n_points != n:
+        raise DeckError(f"the neck file has {n_points} primary centres, the aggregate {n}", file=p,
+                        fix="load the neck file with the aggregate it was written for (same particle count)")
+    pairs = np.asarray(lines, dtype=np.int64).reshape(-1, 2)
+    if pairs.size and (pairs.min() < 0 or pairs.max() >= n or (pairs[:, 0] == pairs[:, 1]).any()):
+        raise DeckError("a neck line joins a point outside the aggregate, or a point to itself", file=p)
+    pairs, order = _sorted_necks(pairs)
+    k = pairs.shape[0]
+    if k > 1 and (np.diff(pairs, axis=0) == 0).all(axis=1).any():
+        raise DeckError("a neck is listed twice", file=p)
+    cell_data = {name: np.asarray(v)[order] for name, v in data.items() if np.asarray(v).shape[:1] == (k,)}
+    strengths = cell_data.pop("strengths", None)
+    if strengths is not None or k == 0:  # zero necks have their (empty) strengths whatever was written
+        strengths = np.asarray(strengths if strengths is not None else [], dtype=np.float64).reshape(-1)
+    if fields:
+        return pairs, strengths, cell_data
     return pairs, strengths
 
 

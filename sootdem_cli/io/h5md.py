@@ -3,9 +3,11 @@
 Layout::
 
     /h5md                          attrs version=[1, 1]; author (name), creator (name="sootdem", version)
+    /h5md/modules/units            attrs version=[1, 0], system="SI" (the H5MD units module)
     /particles/primaries/box       attrs dimension=3, boundary=["none", "none", "none"]
-    /particles/primaries/<element> position, velocity, angular_velocity, force, radius, id:
+    /particles/primaries/<element> position (nm), velocity, angular_velocity, force, radius, id:
                                    groups with step [frame], time [frame] and value [frame][N](3)
+    /particles/trajectory          a second name (HDF5 hard link) of /particles/primaries
     /connectivity/necks            step, time, value [frame][capacity][2] int64, -1 in unused rows;
                                    attr particles_group (object reference to /particles/primaries)
     /connectivity/neck_data/<name> step, time, value [frame][capacity], NaN in unused rows
@@ -13,6 +15,13 @@ Layout::
                                    sampling (the AFM force curve is sampled far more often than frames)
     /parameters                    dataset deck (resolved deck TOML), attrs sootdem_version, rng_seed,
                                    command_line
+
+Units: every dimensional ``value`` and ``time`` dataset carries a ``unit`` attribute (H5MD units module);
+dimensionless data carries none. Everything is SI except the positions, which are in nm: MDAnalysis's
+H5MD reader knows no length unit "m" (it reads Angstrom, nm, pm, fm), and with nm it loads the file as
+written. :class:`TrajectoryReader` returns SI whatever the file holds, and a resumed run appends in the
+unit the file already uses, so a trajectory begun before positions went to nm stays in m. The second name
+``/particles/trajectory`` is where MDAnalysis looks when it builds a Universe without a topology.
 
 Every element has its own step/time datasets (H5MD allows them to be shared by hard links; separate ones
 keep truncation on resume a per-element operation). The file is flushed after every append, so a run that
@@ -27,10 +36,18 @@ from typing import Any, Mapping
 
 import numpy as np
 
-__all__ = ["TrajectoryWriter", "TrajectoryReader", "OBSERVABLE_UNITS", "NECK_DATA_UNITS", "observable_unit"]
+__all__ = ["TrajectoryWriter", "TrajectoryReader", "OBSERVABLE_UNITS", "NECK_DATA_UNITS", "observable_unit",
+           "POSITION_UNIT", "default_author", "to_si", "link_h5md_name"]
 
 H5MD_VERSION = (1, 1)
+UNITS_MODULE_VERSION = (1, 0)
 PARTICLES = "particles/primaries"
+# MDAnalysis builds its minimal topology from this fixed group name; it is a hard link to PARTICLES.
+PARTICLES_ALIAS = "particles/trajectory"
+# The unit positions are written in (see the module docstring for why not m).
+POSITION_UNIT = "nm"
+# Length units a trajectory may hold, in m: ours (m before, nm now) and the ones MDAnalysis writes.
+_LENGTH_IN_M = {"m": 1.0, "nm": 1e-9, "pm": 1e-12, "fm": 1e-15, "Angstrom": 1e-10, "angstrom": 1e-10, "A": 1e-10}
 NECKS = "connectivity/necks"
 NECK_DATA = "connectivity/neck_data"
 OBSERVABLES = "observables"
@@ -108,6 +125,59 @@ def observable_unit(name: str, table: Mapping[str, str] = OBSERVABLE_UNITS) -> s
     return None
 
 
+def to_si(values, unit: str | None):
+    """``values`` in SI given the unit attribute they were read with (lengths in nm, A, ... become m)."""
+    factor = _LENGTH_IN_M.get(unit or "", 1.0)
+    return values if factor == 1.0 else np.asarray(values) * factor
+
+
+def default_author() -> str:
+    """Who ran it, for /h5md/author: $SOOTDEM_AUTHOR, else the account's full name, else its login name."""
+    name = os.environ.get("SOOTDEM_AUTHOR", "").strip()
+    if name:
+        return name
+    try:
+        import pwd
+
+        entry = pwd.getpwuid(os.getuid())
+        full = entry.pw_gecos.split(",")[0].strip()
+        return full or entry.pw_name
+    except (ImportError, KeyError, OSError):
+        import getpass
+
+        try:
+            return getpass.getuser()
+        except Exception:  # no login name in this environment at all
+            return "unknown"
+
+
+def link_h5md_name(path: str | os.PathLike) -> Path | None:
+    """A relative symlink ``<stem>.h5md`` beside ``<stem>.h5``.
+
+    MDAnalysis picks its reader by file extension and knows H5MD only as ``.h5md``: with the link,
+    ``MDAnalysis.Universe("OUTDIR/trajectory.h5md")`` loads the trajectory without a topology. Returns the
+    link, or None where the file system has no symlinks.
+    """
+    path = Path(path)
+    link = path.with_suffix(".h5md")
+    if link == path:
+        return None
+    try:
+        if link.is_symlink() or link.exists():
+            if link.is_symlink() and os.readlink(link) == path.name:
+                return link
+            link.unlink()
+        link.symlink_to(path.name)
+    except OSError:
+        return None
+    return link
+
+
+def _unit_attr(dset) -> str | None:
+    unit = dset.attrs.get("unit")
+    return unit.decode() if isinstance(unit, bytes) else unit
+
+
 def _check_name(name: str) -> str:
     if not name or "/" in name or name.startswith("."):
         raise ValueError(f"invalid element name {name!r}")
@@ -128,19 +198,20 @@ class TrajectoryWriter:
     resumed file equals an uninterrupted one.
     """
 
-    PARTICLE_UNITS = {"position": "m", "velocity": "m s-1", "angular_velocity": "rad s-1", "force": "N",
+    PARTICLE_UNITS = {"position": POSITION_UNIT, "velocity": "m s-1", "angular_velocity": "rad s-1", "force": "N",
                       "radius": "m", "id": None}
     OBSERVABLE_UNITS = OBSERVABLE_UNITS
     NECK_DATA_UNITS = NECK_DATA_UNITS
 
     def __init__(self, path: str | os.PathLike, n_particles: int, *, parameters_toml: str, version: str,
-                 seed: int, command_line: str, author: str = "sootdem user", neck_capacity: int | None = None,
+                 seed: int, command_line: str, author: str | None = None, neck_capacity: int | None = None,
                  append: bool = False):
         import h5py
 
         self.path = Path(path)
         self.n = int(n_particles)
         self._units: dict[str, str] = {}
+        self.position_unit = POSITION_UNIT
         if append:
             if not self.path.exists():
                 raise FileNotFoundError(f"cannot resume: trajectory {self.path} does not exist")
@@ -153,6 +224,13 @@ class TrajectoryWriter:
                 held = pos.shape[1]
                 self.file.close()
                 raise ValueError(f"{self.path} holds {held} particles, the run has {self.n}")
+            if pos is not None:
+                # Continue in the file's own unit: a trajectory begun in m must not go on in nm.
+                unit = _unit_attr(pos)
+                if unit not in _LENGTH_IN_M:
+                    self.file.close()
+                    raise ValueError(f"{self.path}: unknown position unit {unit!r}")
+                self.position_unit = unit
             necks = self.file.get(NECKS + "/value")
             self.neck_capacity = None if necks is None else int(necks.shape[1])
             if self.neck_capacity is None and neck_capacity is not None:
@@ -164,11 +242,16 @@ class TrajectoryWriter:
         f = self.file
         h5md = f.create_group("h5md")
         h5md.attrs["version"] = np.array(H5MD_VERSION, dtype=np.int32)
-        h5md.create_group("author").attrs["name"] = author
+        h5md.create_group("author").attrs["name"] = author or default_author()
         creator = h5md.create_group("creator")
         creator.attrs["name"] = "sootdem"
         creator.attrs["version"] = version
+        units = h5md.create_group("modules/units")
+        units.attrs["version"] = np.array(UNITS_MODULE_VERSION, dtype=np.int32)
+        # Variable-length strings, as MDAnalysis writes and reads them (it looks units up as str).
+        units.attrs["system"] = "SI"
         particles = f.create_group(PARTICLES)
+        f[PARTICLES_ALIAS] = particles
         box = particles.create_group("box")
         box.attrs["dimension"] = np.int32(3)
         # The aggregate lives in open space: no box edges, and H5MD says so with "none" on every axis.
@@ -208,7 +291,7 @@ class TrajectoryWriter:
             chunks = (scalar_chunk,)
         value = group.create_dataset("value", shape=(0,) + tuple(tail), maxshape=maxshape, dtype=dtype,
                                      chunks=chunks, fillvalue=fill)
-        if unit is not None:
+        if unit:  # dimensionless data carries no unit attribute (H5MD units module)
             value.attrs["unit"] = unit
             # H5MD puts the unit on the value dataset; the copy on the group serves tools that look there.
             group.attrs["unit"] = unit
@@ -273,7 +356,8 @@ class TrajectoryWriter:
                      radius=None, ids=None, necks=None, neck_data: Mapping[str, Any] | None = None,
                      observables: Mapping[str, Any] | None = None, *, forces=None,
                      unit: Mapping[str, str] | None = None) -> None:
-        """Append one frame. Arrays are SI (m, m s-1, rad s-1, N); ``necks`` (K,2) with ``neck_data`` rows
+        """Append one frame. Arrays are SI (m, m s-1, rad s-1, N; positions are stored in
+        :attr:`position_unit`); ``necks`` (K,2) with ``neck_data`` rows
         aligned to them; ``observables`` are scalars or small 1-D arrays sampled at this frame."""
         n = self.n
         per_particle = (("position", positions, (n, 3), np.float64),
@@ -288,7 +372,11 @@ class TrajectoryWriter:
             arr = np.asarray(data, dtype=dtype)
             if arr.shape != shape:
                 raise ValueError(f"{name} has shape {arr.shape}, expected {shape}")
-            group = self._element(f"{PARTICLES}/{name}", shape, dtype, self.PARTICLE_UNITS[name])
+            element_unit = self.PARTICLE_UNITS[name]
+            if name == "position":
+                element_unit = self.position_unit
+                arr = arr / _LENGTH_IN_M[element_unit]
+            group = self._element(f"{PARTICLES}/{name}", shape, dtype, element_unit)
             self._append(group, step, time, arr)
         if necks is not None:
             pairs = np.asarray(necks, dtype=np.int64).reshape(-1, 2)
@@ -425,7 +513,8 @@ class TrajectoryReader:
         return k if k < steps.shape[0] and int(steps[k]) == step else None
 
     def frame(self, k: int) -> dict:
-        """Frame ``k`` (negative counts from the end): arrays in SI, ``None`` where not written."""
+        """Frame ``k`` (negative counts from the end): arrays in SI (positions in m whatever unit the file
+        stores them in), ``None`` where not written."""
         n = self.n_frames
         if k < 0:
             k += n
@@ -437,8 +526,8 @@ class TrajectoryReader:
                  "forces": "force", "radius": "radius", "ids": "id"}
         for key, name in names.items():
             group = self.file.get(f"{PARTICLES}/{name}")
-            idx = None if group is None else (k if group is self._pos else self._index(group, step))
-            out[key] = None if idx is None else group["value"][idx]
+            idx = None if group is None else (k if name == "position" else self._index(group, step))
+            out[key] = None if idx is None else to_si(group["value"][idx], _unit_attr(group["value"]))
         out["necks"] = None
         out["neck_data"] = {}
         necks = self.file.get(NECKS)
@@ -478,8 +567,12 @@ class TrajectoryReader:
         dset = self.file.get(element.strip("/") + "/value")
         if dset is None:
             return None
-        unit = dset.attrs.get("unit")
-        return unit.decode() if isinstance(unit, bytes) else unit
+        return _unit_attr(dset)
+
+    def particle_values(self, name: str) -> np.ndarray:
+        """Every frame of a per-particle element (``position``, ``velocity``, ...) at once, in SI."""
+        dset = self.file[f"{PARTICLES}/{name}/value"]
+        return to_si(dset[()], _unit_attr(dset))
 
     def parameters(self) -> dict:
         params = self.file.get("parameters")

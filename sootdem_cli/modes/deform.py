@@ -107,7 +107,7 @@ class DeformRun(ModeRun):
 
     def neck_data(self, sim):
         table = neck_table(sim.neck_energies())
-        return {k: v[sim.state.neck_alive > 0] for k, v in table.items()}
+        return {**super().neck_data(sim), **{k: v[sim.state.neck_alive > 0] for k, v in table.items()}}
 
     def extra_state(self):
         return {"loaded": self.loaded, "load_step": getattr(self, "load_step", None),

@@ -29,7 +29,7 @@ from sootdem_cli.engine.simulation import Simulation
 from sootdem_cli.errors import DeckError, RunError
 from sootdem_cli.io.aggregates import Aggregate, write_aggregate, write_neck_vtk
 from sootdem_cli.io.atomic import atomic_path, atomic_write_text
-from sootdem_cli.io.h5md import TrajectoryWriter
+from sootdem_cli.io.h5md import TrajectoryWriter, link_h5md_name
 from sootdem_cli.io.vtu import FrameSeries
 
 CHECKPOINT = "checkpoint.h5"
@@ -138,7 +138,8 @@ class ModeRun:
         return {}
 
     def neck_data(self, sim: Simulation) -> dict:
-        return {}
+        """Per-neck arrays of every frame, aligned with ``sim.alive_necks()`` (J)."""
+        return neck_fields(sim)
 
     def meshes(self, sim: Simulation) -> dict:
         return {}
@@ -182,6 +183,8 @@ class ModeRun:
                                       version=__version__, seed=self.seed, command_line=command,
                                       neck_capacity=max(len(scene.necks), 1), append=resume)
                      if h5_on else None)
+        if self.traj is not None:
+            link_h5md_name(self.traj.path)
         self.frames = FrameSeries(self.outdir, append=resume) if vtu_on else None
         if resume:
             if self.traj is not None:
@@ -325,8 +328,9 @@ class ModeRun:
         write_aggregate(self.outdir / "state_final.h5", agg, type="h5", r_part=self.r_part)
         write_aggregate(self.outdir / "final.vtk", agg, type="vtk", r_part=self.r_part)
         if agg.necks is not None:
+            energies = {k: v for k, v in neck_fields(sim).items() if k != "strength"}
             write_neck_vtk(self.outdir / "necks_final.vtk", agg.positions, agg.necks, self.r_part,
-                           strengths=agg.neck_strengths)
+                           strengths=agg.neck_strengths, energies=energies, radii=agg.radii)
 
     def summary(self, sim: Simulation, final: bool) -> dict:
         wall = sim.wall_time
@@ -384,6 +388,25 @@ class ModeRun:
         self.energy_scale = extra["energy_scale"]
         self.n_frames = int(extra["n_frames"])
         self.restore_extra_state(extra["mode"])
+
+
+def neck_fields(sim: Simulation) -> dict:
+    """Strain energies (J) of the living necks, and their strengths (J) where every one can break.
+
+    ``strain_energy`` is the elastic energy the neck's springs hold, ``energy_tensile`` its stretched normal
+    spring, ``energy_shear`` tangential + rolling + torsion. Unbreakable necks have an infinite strength,
+    which no colour map can show, so ``strength`` is left out then.
+    """
+    s = sim.state
+    alive = s.neck_alive > 0
+    if not alive.any():
+        return {}
+    e = sim.neck_energies()[alive]
+    out = {"strain_energy": e.sum(axis=1), "energy_tensile": e[:, 0], "energy_shear": e[:, 2] + e[:, 3] + e[:, 4]}
+    strengths = s.neck_strength[alive]
+    if np.all(np.isfinite(strengths)):
+        out["strength"] = strengths
+    return out
 
 
 def _jsonable(obj):

@@ -11,7 +11,7 @@ from sootdem_cli import __version__
 from sootdem_cli.analysis.morphology import coordination_number, radius_of_gyration
 from sootdem_cli.io.aggregates import Aggregate, write_aggregate, write_neck_vtk
 from sootdem_cli.io.atomic import atomic_write_text
-from sootdem_cli.io.h5md import TrajectoryWriter
+from sootdem_cli.io.h5md import TrajectoryWriter, link_h5md_name
 from sootdem_cli.io.vtu import FrameSeries
 from sootdem_cli.modes.driver import _jsonable
 
@@ -29,7 +29,8 @@ def write_prepared(deck, outdir, agg: Aggregate, results: dict, started: float, 
     write_aggregate(outdir / "state_final.h5", agg, type="h5", r_part=r_part)
     write_aggregate(outdir / "final.vtk", agg, type="vtk", r_part=r_part)
     necks = agg.necks if agg.necks is not None else np.zeros((0, 2), np.int64)
-    write_neck_vtk(outdir / "necks_final.vtk", agg.positions, necks, r_part, strengths=agg.neck_strengths)
+    write_neck_vtk(outdir / "necks_final.vtk", agg.positions, necks, r_part, strengths=agg.neck_strengths,
+                   radii=agg.radii)
     rg = float(radius_of_gyration(agg.positions))
     cn = float(coordination_number(agg.positions, agg.radii, 0.1 * r_part))
     neck_data = {"strength": agg.neck_strengths} if agg.neck_strengths is not None else None
@@ -43,6 +44,7 @@ def write_prepared(deck, outdir, agg: Aggregate, results: dict, started: float, 
             traj.append_frame(0, 0.0, agg.positions, velocities, spins, agg.radii, np.arange(agg.n), necks=necks,
                               neck_data=neck_data, observables={"radius_of_gyration": rg, "coordination_number": cn,
                                                                 "neck_count": float(len(necks))})
+        link_h5md_name(outdir / "trajectory.h5")
     if deck.get("output", "vtu", True):
         with FrameSeries(outdir) as frames:
             frames.write(0, 0.0, agg.positions, agg.radii, ids=np.arange(agg.n), necks=necks, neck_data=neck_data)
