@@ -95,6 +95,8 @@ def _warn(lines, prefix: str = "warning") -> None:
 
 
 def _fmt(value: Any) -> str:
+    if value is None:
+        return "n/a"
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, float):
@@ -175,21 +177,15 @@ def run_cmd(deck_path: Path, outdir: Path | None, overrides: tuple[str, ...], qu
     Example:
       sootdem run restructure.toml -o out/frac08 --set neck.frac_necks=0.8
     """
-    from sootdem_cli.deck.derived import enforce_dt_check
     from sootdem_cli.deck.load import load_deck
 
     deck = load_deck(deck_path, overrides)
     if not quiet:
         _warn(deck.warnings, "note")
-    _warn(enforce_dt_check(deck))
-    if outdir is None:
-        outdir = deck.path.parent / deck.path.stem
-    outdir.mkdir(parents=True, exist_ok=True)
-    _write_text(outdir / "deck.toml", deck.to_toml())
 
-    from sootdem_cli.modes import run_deck
+    from sootdem_cli.modes import run_in_folder
 
-    summary = run_deck(deck, outdir, quiet=quiet, argv=list(sys.argv))
+    summary, outdir = run_in_folder(deck, outdir, quiet=quiet, argv=list(sys.argv), warn=_warn)
     if not quiet:
         _print_run_summary(summary, outdir)
 
@@ -208,15 +204,25 @@ def _print_run_summary(summary: dict, outdir: Path) -> None:
             click.echo(f"  energy balance error: {err:.2e} (of the largest energy scale)")
     if summary.get("message"):
         click.echo(f"  {summary['message']}")
+    from sootdem_cli.units import format_quantity
+
+    units = summary.get("units") or {}
+
+    def shown(value) -> bool:
+        # Scalars and short lists of scalars (a neck's [i, j]); tables and long lists stay in summary.json.
+        if isinstance(value, (list, tuple)):
+            return len(value) <= 8 and not any(isinstance(v, (dict, list)) for v in value)
+        return not isinstance(value, dict)
+
     results = summary.get("results") or {}
     for key, value in results.items():
         if isinstance(value, dict):
-            flat = ", ".join(f"{k} = {_fmt(v)}" for k, v in value.items()
-                             if isinstance(v, (int, float, str)) and not isinstance(v, bool))
+            flat = ", ".join(f"{k} = {format_quantity(v, units.get(f'results.{key}.{k}'))}"
+                             for k, v in value.items() if shown(v))
             if flat:
                 click.echo(f"  {key}: {flat}")
-        elif not isinstance(value, list):
-            click.echo(f"  {key}: {_fmt(value)}")
+        elif shown(value):
+            click.echo(f"  {key}: {format_quantity(value, units.get(f'results.{key}'))}")
 
 
 @main.command("check")
@@ -362,6 +368,9 @@ def analyze_cmd(path: Path, frames, k0, gap, agg_type, r_part, as_json) -> None:
 
     Reports N, Rg (centres, and spheres with the 3/5 r^2 term), Df for k0, coordination number with its
     gap, neck count and fraction, 3-D convexity, 2-D convexity of the xy, xz, yz projections, bounding box.
+    Each value is printed with its unit (SI; --json gives the same keys in SI). The neck fraction is the
+    neck count over the necks the run's deck inserted (before frac_necks or break_n_necks removed any);
+    for an aggregate file, over the necks of its first frame.
 
     \b
     Examples:
@@ -373,16 +382,20 @@ def analyze_cmd(path: Path, frames, k0, gap, agg_type, r_part, as_json) -> None:
     from sootdem_cli.analysis.metrics import analyze_frames
     from sootdem_cli.modes.driver import _jsonable
 
+    from sootdem_cli.units import format_value, unit_of
+
     source = _frame_source(path, agg_type, r_part)
     rows = analyze_frames(source, k0=k0, gap=gap, frames=list(frames) or None)
     if as_json:
         click.echo(json.dumps(_jsonable(rows), indent=2))
         return
     for row in rows:
-        click.echo(f"frame {row.get('frame')} (t = {_fmt(row.get('time'))} s)")
+        click.echo(f"frame {row.get('frame')} (t = {format_value(row.get('time'))} s)")
         for key, value in row.items():
             if key not in ("frame", "time"):
-                click.echo(f"  {key:<20} {_fmt(value)}")
+                unit = unit_of(key)
+                unit = "(dimensionless)" if unit == "" else unit or ""
+                click.echo(f"  {key:<20} {format_value(value):<40} {unit}".rstrip())
 
 
 def _frame_source(path: Path, agg_type, r_part):
@@ -423,6 +436,29 @@ def plot_cmd(outdir: Path, which) -> None:
 
     for path in make_plots(outdir, which=list(which) or None):
         click.echo(f"wrote {path}")
+
+
+@main.command("export")
+@click.argument("path", type=click.Path(exists=True, path_type=Path))
+@click.option("--format", "fmt", type=click.Choice(["gsd"]), default="gsd", show_default=True,
+              help="gsd: HOOMD's format, opened by OVITO, VMD, HOOMD and MDAnalysis.")
+@click.option("-o", "--output", "out", type=click.Path(dir_okay=False, path_type=Path),
+              help="File to write (default: trajectory.gsd beside the trajectory).")
+@handle_errors
+def export_cmd(path: Path, fmt: str, out: Path | None) -> None:
+    """Write a run's trajectory (OUTDIR or its trajectory.h5) in another tool's format, frame by frame.
+
+    The GSD file holds every frame: positions (nm), velocities (nm/ns = m/s), diameters (nm), the necks
+    as bonds, the step and the time (s, in log/time); OVITO shows radii and necks as it opens it.
+
+    \b
+    Example:
+      sootdem export out/restructure_example      # writes out/restructure_example/trajectory.gsd
+    """
+    from sootdem_cli.io.gsd_export import export_gsd
+
+    trajectory = path / "trajectory.h5" if path.is_dir() else path
+    click.echo(f"wrote {export_gsd(trajectory, out)}")
 
 
 def _register_commands() -> None:

@@ -196,4 +196,4 @@ def test_analyze_plain_aggregate():
     assert row["rg_centres"] == pytest.approx(2 * np.sqrt(2) * R)
     assert row["coordination"] == pytest.approx(4.0)
     assert row["convexity_3d"] == pytest.approx(36 * np.pi / (160 + 40 * np.pi / 3))
-    assert np.isnan(row["neck_fraction"]) and row["n_necks"] == 0
+    assert row["neck_fraction"] == 0.0 and row["n_necks"] == 0  # no necks: 0, not NaN

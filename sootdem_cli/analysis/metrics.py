@@ -125,10 +125,11 @@ class Coordination(Metric):
 
 
 class NeckCount(Metric):
-    """Number of necks and necking fraction (current / initial).
+    """Number of necks and necking fraction (necks over the necks the deck inserted).
 
-    The initial count is ``n_initial`` if given, else that of the source's frame 0 (whether or not frame 0
-    is among the analysed ones). Results: ``n_necks``, ``neck_fraction`` (NaN if there were no necks).
+    The inserted count is ``n_initial`` if given, else the one the source records (a sootdem trajectory's
+    ``necks_inserted``), else the neck count of the source's frame 0 (an aggregate file, an older
+    trajectory). Results: ``n_necks``, ``neck_fraction`` (0 when no neck was inserted).
     """
 
     keys = ("n_necks", "neck_fraction")
@@ -138,6 +139,8 @@ class NeckCount(Metric):
         self.n_initial = n_initial
 
     def _initial_count(self) -> int:
+        if self.n_initial is None:
+            self.n_initial = getattr(self.source, "necks_inserted", None)
         if self.n_initial is None:
             # Read once: frame 0 may be expensive to load from a trajectory file.
             self.n_initial = count_necks(self.source.frame(0).get("necks"))

@@ -534,8 +534,9 @@ def bounding_box(x, r) -> dict:
     return {"min": lo, "max": hi, "extent": hi - lo}
 
 
-def neck_fraction(n_necks, n_initial) -> float:
-    """Necking fraction: current neck count over the initial one; NaN when there were no necks."""
-    if n_initial == 0:
-        return float("nan")
-    return float(n_necks) / float(n_initial)
+def neck_fraction(n_necks, n_inserted) -> float:
+    """Necking fraction: the neck count over the necks the deck inserted (before ``frac_necks`` or
+    ``break_n_necks`` removed any); 0 when it inserted none."""
+    if not n_inserted:
+        return 0.0
+    return float(n_necks) / float(n_inserted)

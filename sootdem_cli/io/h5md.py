@@ -434,6 +434,16 @@ class TrajectoryWriter:
         if flush:
             self.file.flush()
 
+    def set_necks_inserted(self, count: int) -> None:
+        """Record how many necks the deck inserted (before ``frac_necks`` / ``break_n_necks``): the
+        denominator of the neck fraction ``sootdem analyze`` reports (attribute ``necks_inserted`` of
+        /connectivity/necks)."""
+        group = self._neck_group(self.neck_capacity or 1) if NECKS not in self.file else self.file[NECKS]
+        if self.neck_capacity is None:
+            self.neck_capacity = int(group["value"].shape[1])
+        group.attrs["necks_inserted"] = np.int64(count)
+        self.file.flush()
+
     def truncate_after(self, step: int) -> None:
         """Drop every sample with a step greater than ``step`` from every element."""
         groups = []
@@ -551,6 +561,13 @@ class TrajectoryReader:
     def frames(self):
         for k in range(self.n_frames):
             yield self.frame(k)
+
+    @property
+    def necks_inserted(self) -> int | None:
+        """How many necks the run's deck inserted, or None when the file does not say (older files)."""
+        necks = self.file.get(NECKS)
+        value = None if necks is None else necks.attrs.get("necks_inserted")
+        return None if value is None else int(value)
 
     def observable_names(self) -> list[str]:
         group = self.file.get(OBSERVABLES)

@@ -34,6 +34,26 @@ def run_deck(deck, outdir: Path, quiet: bool = False, argv: list[str] | None = N
     return runner(deck, Path(outdir), quiet=quiet, argv=argv or [], resume=resume)
 
 
+def run_in_folder(deck, outdir: Path | None = None, *, quiet: bool = False, argv: list[str] | None = None,
+                  warn=None) -> tuple[dict, Path]:
+    """What ``sootdem run`` does with a loaded deck, for the CLI and the Python API alike.
+
+    Checks the time step (``warn`` receives the milder warnings as a list of lines), picks the output folder
+    (default: a folder named after the deck, next to it), writes the resolved deck to OUTDIR/deck.toml,
+    runs, and returns ``(summary, outdir)``.
+    """
+    from sootdem_cli.deck.derived import enforce_dt_check
+    from sootdem_cli.io.atomic import atomic_write_text
+
+    lines = enforce_dt_check(deck)
+    if warn is not None and lines:
+        warn(lines)
+    outdir = Path(outdir) if outdir is not None else deck.path.parent / deck.path.stem
+    outdir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(outdir / "deck.toml", deck.to_toml())
+    return run_deck(deck, outdir, quiet=quiet, argv=argv), outdir
+
+
 def resume(outdir: Path, quiet: bool = False, argv: list[str] | None = None) -> dict:
     """Continue the interrupted run in ``outdir`` from its checkpoint, with its resolved deck."""
     from sootdem_cli.deck.load import load_deck

@@ -12,6 +12,7 @@ continues from it and produces the trajectory an uninterrupted run would have wr
 
 from __future__ import annotations
 
+import contextvars
 import json
 import math
 import signal
@@ -24,23 +25,30 @@ import numpy as np
 
 from sootdem_cli import __version__
 from sootdem_cli.deck.derived import n_steps
-from sootdem_cli.analysis.morphology import coordination_number, pairs_within_gap, radius_of_gyration
+from sootdem_cli.analysis.morphology import coordination_number, neck_fraction, pairs_within_gap, radius_of_gyration
 from sootdem_cli.engine.simulation import Simulation
 from sootdem_cli.errors import DeckError, RunError
 from sootdem_cli.io.aggregates import Aggregate, write_aggregate, write_neck_vtk
 from sootdem_cli.io.atomic import atomic_path, atomic_write_text
 from sootdem_cli.io.h5md import TrajectoryWriter, link_h5md_name
 from sootdem_cli.io.vtu import FrameSeries
+from sootdem_cli.units import summary_units
 
 CHECKPOINT = "checkpoint.h5"
 # Longest stretch of compiled stepping between two looks at Ctrl-C and the progress bar.
 CHUNK_WALL_SECONDS = 0.5
 
 
+# A callable(step, total_steps, time_s) that the runs of this context report their progress to (the Python
+# API's progress callback, sootdem_cli.api.run); a context variable, so that threads of a sweep keep theirs.
+PROGRESS_CALLBACK: contextvars.ContextVar = contextvars.ContextVar("sootdem_progress_callback", default=None)
+
+
 class Progress:
     """One status line on stderr: simulated time, steps per second, time left."""
 
     def __init__(self, quiet: bool, total_steps: int, dt: float):
+        self.callback = PROGRESS_CALLBACK.get()
         self.quiet = quiet or not sys.stderr.isatty() and not _force_progress()
         self.total = total_steps
         self.dt = dt
@@ -49,6 +57,8 @@ class Progress:
         self.last = 0.0
 
     def update(self, step: int, force: bool = False):
+        if self.callback is not None:
+            self.callback(int(step), int(self.total), step * self.dt)
         if self.quiet:
             return
         now = time.perf_counter()
@@ -185,6 +195,9 @@ class ModeRun:
                      if h5_on else None)
         if self.traj is not None:
             link_h5md_name(self.traj.path)
+            if not resume:
+                report = getattr(self, "neck_report", None) or {}
+                self.traj.set_necks_inserted(int(report.get("necks_initial", len(scene.necks))))
         self.frames = FrameSeries(self.outdir, append=resume) if vtu_on else None
         if resume:
             if self.traj is not None:
@@ -333,6 +346,10 @@ class ModeRun:
                            strengths=agg.neck_strengths, energies=energies, radii=agg.radii)
 
     def summary(self, sim: Simulation, final: bool) -> dict:
+        necks = self.results.get("necks")
+        if isinstance(necks, dict) and "necks_initial" in necks:
+            # The one definition (docs/outputs.md): living necks over the necks the deck inserted.
+            necks["neck_fraction"] = neck_fraction(len(sim.alive_necks()), necks["necks_initial"])
         wall = sim.wall_time
         steps = sim.step
         energies = self._ledger(sim) if sim is not None else {}
@@ -352,7 +369,7 @@ class ModeRun:
         }
 
     def _write_summary(self, sim, final: bool) -> dict:
-        summary = _jsonable(self.summary(sim, final))
+        summary = with_units(_jsonable(self.summary(sim, final)))
         atomic_write_text(self.outdir / "summary.json", json.dumps(summary, indent=2) + "\n")
         return summary
 
@@ -407,6 +424,13 @@ def neck_fields(sim: Simulation) -> dict:
     if np.all(np.isfinite(strengths)):
         out["strength"] = strengths
     return out
+
+
+def with_units(summary: dict) -> dict:
+    """The summary with its ``units`` entry: dotted key -> SI unit of every number it holds."""
+    summary = {k: v for k, v in summary.items() if k != "units"}
+    summary["units"] = summary_units(summary)
+    return summary
 
 
 def _jsonable(obj):

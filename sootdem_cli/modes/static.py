@@ -8,12 +8,12 @@ import time
 import numpy as np
 
 from sootdem_cli import __version__
-from sootdem_cli.analysis.morphology import coordination_number, radius_of_gyration
+from sootdem_cli.analysis.morphology import coordination_number, neck_fraction, radius_of_gyration
 from sootdem_cli.io.aggregates import Aggregate, write_aggregate, write_neck_vtk
 from sootdem_cli.io.atomic import atomic_write_text
 from sootdem_cli.io.h5md import TrajectoryWriter, link_h5md_name
 from sootdem_cli.io.vtu import FrameSeries
-from sootdem_cli.modes.driver import _jsonable
+from sootdem_cli.modes.driver import _jsonable, with_units
 
 
 def write_prepared(deck, outdir, agg: Aggregate, results: dict, started: float, mode: str,
@@ -44,12 +44,16 @@ def write_prepared(deck, outdir, agg: Aggregate, results: dict, started: float, 
             traj.append_frame(0, 0.0, agg.positions, velocities, spins, agg.radii, np.arange(agg.n), necks=necks,
                               neck_data=neck_data, observables={"radius_of_gyration": rg, "coordination_number": cn,
                                                                 "neck_count": float(len(necks))})
+            report = results.get("necks") if isinstance(results.get("necks"), dict) else {}
+            traj.set_necks_inserted(int(report.get("necks_initial", len(necks))))
         link_h5md_name(outdir / "trajectory.h5")
     if deck.get("output", "vtu", True):
         with FrameSeries(outdir) as frames:
             frames.write(0, 0.0, agg.positions, agg.radii, ids=np.arange(agg.n), necks=necks, neck_data=neck_data)
     results = {"n_particles": agg.n, "radius_of_gyration_m": rg, "coordination_number": cn,
                "neck_count": int(len(necks)), **results}
+    if isinstance(results.get("necks"), dict) and "necks_initial" in results["necks"]:
+        results["necks"]["neck_fraction"] = neck_fraction(len(necks), results["necks"]["necks_initial"])
     outputs = sorted(f.name for f in outdir.iterdir() if f.is_file() and f.name != "summary.json")
     wall = time.perf_counter() - started
     summary = {"mode": mode, "variant": deck.variant, "deck": str(deck.path), "n_particles": agg.n, "n_steps": 0,
@@ -57,6 +61,6 @@ def write_prepared(deck, outdir, agg: Aggregate, results: dict, started: float, 
                "stop_reason": None, "message": "", "wall_time_s": wall, "particle_steps_per_s": None,
                "threads": 1, "active_effects": [], "counters": {}, "energies": {}, "energy_balance_error": None,
                "results": results, "outputs": outputs, "sootdem_version": __version__, "rng_seed": seed}
-    summary = _jsonable(summary)
+    summary = with_units(_jsonable(summary))
     atomic_write_text(outdir / "summary.json", json.dumps(summary, indent=2) + "\n")
     return summary
