@@ -492,6 +492,12 @@ class TrajectoryReader:
             self.file = h5py.File(self.path, "r", locking=False)
         except (TypeError, ValueError):  # pragma: no cover - HDF5 builds without the locking switch
             self.file = h5py.File(self.path, "r")
+        except OSError as exc:
+            # This process already holds the file open with locking (an MDAnalysis Universe in the same
+            # notebook, say): HDF5 then refuses other locking flags, so take the ones it has.
+            if "locking" not in str(exc):
+                raise
+            self.file = h5py.File(self.path, "r")
         if "h5md" not in self.file or PARTICLES + "/position" not in self.file:
             self.file.close()
             raise ValueError(f"{self.path} is not an H5MD trajectory with /{PARTICLES}/position")

@@ -8,7 +8,8 @@ import time
 import numpy as np
 
 from sootdem_cli import __version__
-from sootdem_cli.analysis.morphology import coordination_number, neck_fraction, radius_of_gyration
+from sootdem_cli.analysis.morphology import (coordination_number, neck_fraction, pairs_within_gap,
+                                              radius_of_gyration)
 from sootdem_cli.io.aggregates import Aggregate, write_aggregate, write_neck_vtk
 from sootdem_cli.io.atomic import atomic_write_text
 from sootdem_cli.io.h5md import TrajectoryWriter, link_h5md_name
@@ -49,7 +50,17 @@ def write_prepared(deck, outdir, agg: Aggregate, results: dict, started: float, 
         link_h5md_name(outdir / "trajectory.h5")
     if deck.get("output", "vtu", True):
         with FrameSeries(outdir) as frames:
-            frames.write(0, 0.0, agg.positions, agg.radii, ids=np.arange(agg.n), necks=necks, neck_data=neck_data)
+            # The point arrays of a time-stepping run's frames (README), so one ParaView recipe fits all.
+            counts = np.bincount(necks.ravel(), minlength=agg.n) if len(necks) else np.zeros(agg.n, np.int64)
+            touching = pairs_within_gap(agg.positions, agg.radii, 0.1 * r_part)
+            coordination = (np.bincount(touching.ravel(), minlength=agg.n) if len(touching)
+                            else np.zeros(agg.n, np.int64))
+            fixed = agg.fixed if agg.fixed is not None else np.zeros(agg.n, bool)
+            frames.write(0, 0.0, agg.positions, agg.radii, velocities, spins, ids=np.arange(agg.n),
+                         point_data={"neck_count": counts.astype(np.float64),
+                                     "coordination": coordination.astype(np.float64),
+                                     "fixed": fixed.astype(np.float64)},
+                         necks=necks, neck_data=neck_data)
     results = {"n_particles": agg.n, "radius_of_gyration_m": rg, "coordination_number": cn,
                "neck_count": int(len(necks)), **results}
     if isinstance(results.get("necks"), dict) and "necks_initial" in results["necks"]:
