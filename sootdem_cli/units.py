@@ -88,7 +88,7 @@ def format_value(value: Any) -> str:
     if isinstance(value, float):
         if math.isnan(value):
             return "n/a"
-        return "inf" if value == math.inf else f"{value:.6g}"
+        return "inf" if value == math.inf else f"{value + 0.0:.6g}"  # + 0.0: no "-0"
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(format_value(v) for v in value) + "]"
     return str(value)

@@ -252,3 +252,33 @@ def test_observable_unit_rules():
     assert observable_unit("substrate_force") == "N"
     assert observable_unit("coordination_number") == ""
     assert observable_unit("mystery") is None
+
+
+def test_resume_continues_in_the_files_position_unit(tmp_path):
+    # A trajectory begun before positions went to nm holds them in m: appending must not mix units.
+    p = tmp_path / "old.h5"
+    _write(p, range(2))
+    with h5py.File(p, "r+") as f:
+        pos = f["particles/primaries/position/value"]
+        pos[...] = pos[()] * 1e-9
+        pos.attrs["unit"] = "m"
+    with _writer(p, append=True) as w:
+        assert w.position_unit == "m"
+        w.append_frame(**_frame(2))
+    with h5py.File(p, "r") as f:
+        assert f["particles/primaries/position/value"].attrs["unit"] == "m"
+        assert np.array_equal(f["particles/primaries/position/value"][2], _frame(2)["positions"])
+    with TrajectoryReader(p) as r:
+        for k in range(3):
+            np.testing.assert_allclose(r.frame(k)["positions"], _frame(k)["positions"], rtol=1e-15, atol=0)
+        assert r.necks_inserted is None  # not recorded: analyze falls back on frame 0
+
+
+def test_necks_inserted_and_reader_in_nm(tmp_path):
+    p = tmp_path / "t.h5"
+    with _writer(p) as w:
+        w.append_frame(**_frame(0))
+        w.set_necks_inserted(7)
+    with TrajectoryReader(p) as r:
+        assert r.necks_inserted == 7 and r.unit("particles/primaries/position") == "nm"
+        np.testing.assert_allclose(r.particle_values("position")[0], _frame(0)["positions"], rtol=1e-15)

@@ -216,3 +216,37 @@ def test_snapshot_scatter_matches_radius(tmp_path):
         widths.append(drawn[-1] - drawn[0])
     # The same two spheres as facetted surfaces and as markers cover the same width within a few percent.
     assert abs(widths[0] - widths[1]) < 0.06 * widths[0]
+
+
+def test_kinetic_energy_has_its_own_log_panel(tmp_path):
+    from sootdem_cli.analysis.plots import _plot_energies, _Run
+
+    out = tmp_path / "run"
+    out.mkdir()
+    _write_trajectory(out / "trajectory.h5")  # kinetic 1e-18 * e^-k next to potentials of the same order
+    fig = _plot_energies(_Run(out))
+    kinetic_axes = [ax for ax in fig.axes if ax.get_ylabel() == "kinetic energy (J)"]
+    assert len(kinetic_axes) == 1 and kinetic_axes[0].get_yscale() == "log"
+    assert [line.get_label() for line in kinetic_axes[0].get_lines()] == ["kinetic"]
+    linear = [ax for ax in fig.axes if ax.get_ylabel().startswith("energy (")]
+    assert linear and "kinetic" not in [line.get_label() for line in linear[0].get_lines()]
+
+
+def test_generate_morphology_shows_the_cluster_count(tmp_path):
+    from sootdem_cli.analysis.plots import _plot_morphology, _Run
+
+    out = tmp_path / "gen"
+    out.mkdir()
+    n = 8
+    rng = np.random.default_rng(1)
+    with TrajectoryWriter(out / "trajectory.h5", n, parameters_toml='mode = "generate"\n', version="test", seed=1,
+                          command_line="sootdem run gen.toml") as w:
+        for k, clusters in enumerate((8, 5, 2, 1)):
+            w.append_frame(10 * k, 1e-10 * k, rng.normal(size=(n, 3)) * 1e-7, radius=np.full(n, 14e-9),
+                           observables={"radius_of_gyration": 1e-7, "coordination_number": 0.5 * k,
+                                        "neck_count": 0.0, "n_clusters": float(clusters)})
+    fig = _plot_morphology(_Run(out))
+    labels = [ax.get_ylabel() for ax in fig.axes]
+    assert "number of clusters" in labels and "neck count" not in labels
+    ax = fig.axes[labels.index("number of clusters")]
+    assert ax.get_lines()[0].get_ydata().tolist() == [8, 5, 2, 1]
