@@ -33,6 +33,9 @@ SUMMARY_KEYS = {"mode", "variant", "deck", "n_particles", "n_steps", "steps_done
                 "message", "wall_time_s", "particle_steps_per_s", "threads", "active_effects", "counters",
                 "energies", "energy_balance_error", "results", "outputs", "sootdem_version", "rng_seed"}
 
+README_POINT_ARRAYS = {"radius", "velocity", "angular_velocity", "id", "neck_count", "coordination", "fixed"}
+README_NECK_ARRAYS = {"strain_energy", "energy_tensile", "energy_shear"}
+
 COATING = {"f_coat_max": 1e-11, "f_coat_cutoff": 56e-9, "f_coat_drop_rate": 178571429.0}
 
 
@@ -54,6 +57,14 @@ def check_outputs(outdir, summary: dict, n: int, *, frames_min: int = 2):
         assert (outdir / name).is_file(), name
         assert name in on_disk["outputs"]
     assert (outdir / "frames" / "particles_00000.vtu").is_file()
+    # The arrays the README's ParaView recipe names, in every mode; neck arrays wherever there are necks.
+    import meshio
+
+    last = meshio.read(sorted((outdir / "frames").glob("particles_*.vtu"))[-1])
+    assert README_POINT_ARRAYS <= set(last.point_data), README_POINT_ARRAYS - set(last.point_data)
+    if "line" in last.cells_dict:
+        assert README_NECK_ARRAYS <= set(last.cell_data), README_NECK_ARRAYS - set(last.cell_data)
+    assert "units" in on_disk and on_disk["units"].get("t_end") == "s"
     with h5py.File(outdir / "trajectory.h5", "r") as h5:
         frames, n_held, _ = h5["particles/primaries/position/value"].shape
     assert n_held == n and frames >= frames_min

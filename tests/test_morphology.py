@@ -281,7 +281,7 @@ def test_bounding_box_and_neck_fraction():
     assert b["max"] == pytest.approx([6 * R, 2 * R, 2 * R])
     assert b["extent"] == pytest.approx([7 * R, 4 * R, 4 * R])
     assert m.neck_fraction(3, 4) == 0.75
-    assert np.isnan(m.neck_fraction(0, 0))
+    assert m.neck_fraction(0, 0) == 0.0  # no necks inserted: 0, not NaN
 
 
 def test_functions_reject_bad_input():

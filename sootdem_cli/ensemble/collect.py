@@ -141,8 +141,8 @@ def _flatten(prefix: str, obj: dict, out: dict) -> None:
 def _summary_columns(summary: dict) -> dict:
     out: dict[str, Any] = {}
     for key, value in summary.items():
-        if key == "outputs" or (key == "deck" and isinstance(value, dict)):
-            continue  # file names and the deck itself are in the run folder; as columns they are noise
+        if key in ("outputs", "units") or (key == "deck" and isinstance(value, dict)):
+            continue  # file names, units and the deck itself are in the run folder; as columns they are noise
         name = f"summary.{key}" if key in _OWN_COLUMNS else key
         if isinstance(value, dict):
             _flatten(name + ".", value, out)

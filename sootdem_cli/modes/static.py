@@ -34,7 +34,11 @@ def write_prepared(deck, outdir, agg: Aggregate, results: dict, started: float, 
                    radii=agg.radii)
     rg = float(radius_of_gyration(agg.positions))
     cn = float(coordination_number(agg.positions, agg.radii, 0.1 * r_part))
-    neck_data = {"strength": agg.neck_strengths} if agg.neck_strengths is not None else None
+    # Necks placed on these positions are at rest: no strain energy yet (the arrays of a run's frames).
+    rest = np.zeros(len(necks))
+    neck_data = {"strain_energy": rest, "energy_tensile": rest, "energy_shear": rest}
+    if agg.neck_strengths is not None:
+        neck_data["strength"] = agg.neck_strengths
     zeros = np.zeros((agg.n, 3))
     velocities = agg.velocities if agg.velocities is not None else zeros
     spins = agg.angular_velocities if agg.angular_velocities is not None else zeros
