@@ -12,6 +12,7 @@ continues from it and produces the trajectory an uninterrupted run would have wr
 
 from __future__ import annotations
 
+import contextvars
 import json
 import math
 import signal
@@ -24,28 +25,36 @@ import numpy as np
 
 from sootdem_cli import __version__
 from sootdem_cli.deck.derived import n_steps
-from sootdem_cli.analysis.morphology import coordination_number, pairs_within_gap, radius_of_gyration
+from sootdem_cli.analysis.morphology import coordination_number, neck_fraction, pairs_within_gap, radius_of_gyration
 from sootdem_cli.engine.simulation import Simulation
 from sootdem_cli.errors import DeckError, RunError
 from sootdem_cli.io.aggregates import Aggregate, write_aggregate, write_neck_vtk
 from sootdem_cli.io.atomic import atomic_path, atomic_write_text
-from sootdem_cli.io.h5md import TrajectoryWriter
+from sootdem_cli.io.h5md import TrajectoryWriter, link_h5md_name
 from sootdem_cli.io.vtu import FrameSeries
+from sootdem_cli.units import summary_units
 
 CHECKPOINT = "checkpoint.h5"
 # Longest stretch of compiled stepping between two looks at Ctrl-C and the progress bar.
 CHUNK_WALL_SECONDS = 0.5
 
 
+# A callable(step, total_steps, time_s) that the runs of this context report their progress to (the Python
+# API's progress callback, sootdem_cli.api.run); a context variable, so that threads of a sweep keep theirs.
+PROGRESS_CALLBACK: contextvars.ContextVar = contextvars.ContextVar("sootdem_progress_callback", default=None)
+
+
 class RunLog:
     """What a run says while it runs: on stderr a bar in a terminal, else a line every LINE_EVERY_S (a batch
-    log); the same lines, every LINE_EVERY_S, in OUTDIR/run.log (appended, so a resumed run continues it)."""
+    log); the same lines, every LINE_EVERY_S, in OUTDIR/run.log (appended, so a resumed run continues it);
+    and, at every update, the context's PROGRESS_CALLBACK."""
 
     LINE_EVERY_S = 10.0
     BAR_EVERY_S = 0.5
 
     def __init__(self, quiet: bool, total_steps: int, dt: float, path: Path | None, before_line=None):
         self.before_line = before_line  # called before a progress line: what it reports is then on disk
+        self.callback = PROGRESS_CALLBACK.get()
         self.quiet = quiet
         self.bar = not quiet and (sys.stderr.isatty() or _force_progress())
         self.total = total_steps
@@ -77,6 +86,8 @@ class RunLog:
                 f"{rate:.0f} steps/s, {eta}, {energy}")
 
     def update(self, step: int, energy_error: float | None = None, force: bool = False):
+        if self.callback is not None:
+            self.callback(int(step), int(self.total), step * self.dt)
         now = time.perf_counter()
         if self.step0 is None:
             self.step0 = step
@@ -185,7 +196,8 @@ class ModeRun:
         return {}
 
     def neck_data(self, sim: Simulation) -> dict:
-        return {}
+        """Per-neck arrays of every frame, aligned with ``sim.alive_necks()`` (J)."""
+        return neck_fields(sim)
 
     def meshes(self, sim: Simulation) -> dict:
         return {}
@@ -261,6 +273,11 @@ class ModeRun:
                                       neck_capacity=max(len(scene.necks), 1), append=resume,
                                       flush_every_s=RunLog.LINE_EVERY_S)
                      if h5_on else None)
+        if self.traj is not None:
+            link_h5md_name(self.traj.path)
+            if not resume:
+                report = getattr(self, "neck_report", None) or {}
+                self.traj.set_necks_inserted(int(report.get("necks_initial", len(scene.necks))))
         self.frames = FrameSeries(self.outdir, append=resume) if vtu_on else None
         if resume:
             if self.traj is not None:
@@ -432,10 +449,15 @@ class ModeRun:
         write_aggregate(self.outdir / "state_final.h5", agg, type="h5", r_part=self.r_part)
         write_aggregate(self.outdir / "final.vtk", agg, type="vtk", r_part=self.r_part)
         if agg.necks is not None:
+            energies = {k: v for k, v in neck_fields(sim).items() if k != "strength"}
             write_neck_vtk(self.outdir / "necks_final.vtk", agg.positions, agg.necks, self.r_part,
-                           strengths=agg.neck_strengths)
+                           strengths=agg.neck_strengths, energies=energies, radii=agg.radii)
 
     def summary(self, sim: Simulation, final: bool) -> dict:
+        necks = self.results.get("necks")
+        if isinstance(necks, dict) and "necks_initial" in necks:
+            # The one definition (docs/outputs.md): living necks over the necks the deck inserted.
+            necks["neck_fraction"] = neck_fraction(len(sim.alive_necks()), necks["necks_initial"])
         # Stepping only: the time loop's own wall time (compile, set-up and output are in "timings").
         wall = sim.wall_time
         steps = sim.step
@@ -458,7 +480,7 @@ class ModeRun:
         }
 
     def _write_summary(self, sim, final: bool) -> dict:
-        summary = _jsonable(self.summary(sim, final))
+        summary = with_units(_jsonable(self.summary(sim, final)))
         atomic_write_text(self.outdir / "summary.json", json.dumps(summary, indent=2) + "\n")
         return summary
 
@@ -495,6 +517,32 @@ class ModeRun:
         self.energy_scale = extra["energy_scale"]
         self.n_frames = int(extra["n_frames"])
         self.restore_extra_state(extra["mode"])
+
+
+def neck_fields(sim: Simulation) -> dict:
+    """Strain energies (J) of the living necks, and their strengths (J) where every one can break.
+
+    ``strain_energy`` is the elastic energy the neck's springs hold, ``energy_tensile`` its stretched normal
+    spring, ``energy_shear`` tangential + rolling + torsion. Unbreakable necks have an infinite strength,
+    which no colour map can show, so ``strength`` is left out then.
+    """
+    s = sim.state
+    alive = s.neck_alive > 0
+    if not alive.any():
+        return {}
+    e = sim.neck_energies()[alive]
+    out = {"strain_energy": e.sum(axis=1), "energy_tensile": e[:, 0], "energy_shear": e[:, 2] + e[:, 3] + e[:, 4]}
+    strengths = s.neck_strength[alive]
+    if np.all(np.isfinite(strengths)):
+        out["strength"] = strengths
+    return out
+
+
+def with_units(summary: dict) -> dict:
+    """The summary with its ``units`` entry: dotted key -> SI unit of every number it holds."""
+    summary = {k: v for k, v in summary.items() if k != "units"}
+    summary["units"] = summary_units(summary)
+    return summary
 
 
 def _jsonable(obj):
