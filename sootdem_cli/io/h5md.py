@@ -3,9 +3,11 @@
 Layout::
 
     /h5md                          attrs version=[1, 1]; author (name), creator (name="sootdem", version)
+    /h5md/modules/units            attrs version=[1, 0], system="SI" (the H5MD units module)
     /particles/primaries/box       attrs dimension=3, boundary=["none", "none", "none"]
-    /particles/primaries/<element> position, velocity, angular_velocity, force, radius, id:
+    /particles/primaries/<element> position (nm), velocity, angular_velocity, force, radius, id:
                                    groups with step [frame], time [frame] and value [frame][N](3)
+    /particles/trajectory          a second name (HDF5 hard link) of /particles/primaries
     /connectivity/necks            step, time, value [frame][capacity][2] int64, -1 in unused rows;
                                    attr particles_group (object reference to /particles/primaries)
     /connectivity/neck_data/<name> step, time, value [frame][capacity], NaN in unused rows
@@ -14,9 +16,19 @@ Layout::
     /parameters                    dataset deck (resolved deck TOML), attrs sootdem_version, rng_seed,
                                    command_line
 
+Units: every dimensional ``value`` and ``time`` dataset carries a ``unit`` attribute (H5MD units module);
+dimensionless data carries none. Everything is SI except the positions, which are in nm: MDAnalysis's
+H5MD reader knows no length unit "m" (it reads Angstrom, nm, pm, fm), and with nm it loads the file as
+written. :class:`TrajectoryReader` returns SI whatever the file holds, and a resumed run appends in the
+unit the file already uses, so a trajectory begun before positions went to nm stays in m. The second name
+``/particles/trajectory`` is where MDAnalysis looks when it builds a Universe without a topology.
+
 Every element has its own step/time datasets (H5MD allows them to be shared by hard links; separate ones
-keep truncation on resume a per-element operation). The file is flushed after every append, so a run that
-dies leaves every frame it already reported readable.
+keep truncation on resume a per-element operation). By default the file is flushed after every append;
+with ``flush_every_s`` > 0 frames are held in memory and written together (one resize and one write per
+dataset for all of them) when the oldest is that old, on :meth:`flush` and on close. The file on disk is then
+never touched between flushes, so a run that dies leaves it as of its last flush, every frame up to it
+readable: the run driver flushes before it reports progress and before a checkpoint.
 """
 
 from __future__ import annotations
@@ -27,10 +39,18 @@ from typing import Any, Mapping
 
 import numpy as np
 
-__all__ = ["TrajectoryWriter", "TrajectoryReader", "OBSERVABLE_UNITS", "NECK_DATA_UNITS", "observable_unit"]
+__all__ = ["TrajectoryWriter", "TrajectoryReader", "OBSERVABLE_UNITS", "NECK_DATA_UNITS", "observable_unit",
+           "POSITION_UNIT", "default_author", "to_si", "link_h5md_name"]
 
 H5MD_VERSION = (1, 1)
+UNITS_MODULE_VERSION = (1, 0)
 PARTICLES = "particles/primaries"
+# MDAnalysis builds its minimal topology from this fixed group name; it is a hard link to PARTICLES.
+PARTICLES_ALIAS = "particles/trajectory"
+# The unit positions are written in (see the module docstring for why not m).
+POSITION_UNIT = "nm"
+# Length units a trajectory may hold, in m: ours (m before, nm now) and the ones MDAnalysis writes.
+_LENGTH_IN_M = {"m": 1.0, "nm": 1e-9, "pm": 1e-12, "fm": 1e-15, "Angstrom": 1e-10, "angstrom": 1e-10, "A": 1e-10}
 NECKS = "connectivity/necks"
 NECK_DATA = "connectivity/neck_data"
 OBSERVABLES = "observables"
@@ -108,6 +128,59 @@ def observable_unit(name: str, table: Mapping[str, str] = OBSERVABLE_UNITS) -> s
     return None
 
 
+def to_si(values, unit: str | None):
+    """``values`` in SI given the unit attribute they were read with (lengths in nm, A, ... become m)."""
+    factor = _LENGTH_IN_M.get(unit or "", 1.0)
+    return values if factor == 1.0 else np.asarray(values) * factor
+
+
+def default_author() -> str:
+    """Who ran it, for /h5md/author: $SOOTDEM_AUTHOR, else the account's full name, else its login name."""
+    name = os.environ.get("SOOTDEM_AUTHOR", "").strip()
+    if name:
+        return name
+    try:
+        import pwd
+
+        entry = pwd.getpwuid(os.getuid())
+        full = entry.pw_gecos.split(",")[0].strip()
+        return full or entry.pw_name
+    except (ImportError, KeyError, OSError):
+        import getpass
+
+        try:
+            return getpass.getuser()
+        except Exception:  # no login name in this environment at all
+            return "unknown"
+
+
+def link_h5md_name(path: str | os.PathLike) -> Path | None:
+    """A relative symlink ``<stem>.h5md`` beside ``<stem>.h5``.
+
+    MDAnalysis picks its reader by file extension and knows H5MD only as ``.h5md``: with the link,
+    ``MDAnalysis.Universe("OUTDIR/trajectory.h5md")`` loads the trajectory without a topology. Returns the
+    link, or None where the file system has no symlinks.
+    """
+    path = Path(path)
+    link = path.with_suffix(".h5md")
+    if link == path:
+        return None
+    try:
+        if link.is_symlink() or link.exists():
+            if link.is_symlink() and os.readlink(link) == path.name:
+                return link
+            link.unlink()
+        link.symlink_to(path.name)
+    except OSError:
+        return None
+    return link
+
+
+def _unit_attr(dset) -> str | None:
+    unit = dset.attrs.get("unit")
+    return unit.decode() if isinstance(unit, bytes) else unit
+
+
 def _check_name(name: str) -> str:
     if not name or "/" in name or name.startswith("."):
         raise ValueError(f"invalid element name {name!r}")
@@ -128,19 +201,26 @@ class TrajectoryWriter:
     resumed file equals an uninterrupted one.
     """
 
-    PARTICLE_UNITS = {"position": "m", "velocity": "m s-1", "angular_velocity": "rad s-1", "force": "N",
+    PARTICLE_UNITS = {"position": POSITION_UNIT, "velocity": "m s-1", "angular_velocity": "rad s-1", "force": "N",
                       "radius": "m", "id": None}
     OBSERVABLE_UNITS = OBSERVABLE_UNITS
     NECK_DATA_UNITS = NECK_DATA_UNITS
 
     def __init__(self, path: str | os.PathLike, n_particles: int, *, parameters_toml: str, version: str,
-                 seed: int, command_line: str, author: str = "sootdem user", neck_capacity: int | None = None,
-                 append: bool = False):
+                 seed: int, command_line: str, author: str | None = None, neck_capacity: int | None = None,
+                 append: bool = False, flush_every_s: float = 0.0):
         import h5py
 
         self.path = Path(path)
         self.n = int(n_particles)
         self._units: dict[str, str] = {}
+        self.flush_every_s = float(flush_every_s)
+        self._pending: list[dict] = []
+        self._pending_bytes = 0
+        self._pending_since = 0.0
+        self._last_step = None
+        self._handles: dict[str, list] = {}
+        self.position_unit = POSITION_UNIT
         if append:
             if not self.path.exists():
                 raise FileNotFoundError(f"cannot resume: trajectory {self.path} does not exist")
@@ -153,6 +233,13 @@ class TrajectoryWriter:
                 held = pos.shape[1]
                 self.file.close()
                 raise ValueError(f"{self.path} holds {held} particles, the run has {self.n}")
+            if pos is not None:
+                # Continue in the file's own unit: a trajectory begun in m must not go on in nm.
+                unit = _unit_attr(pos)
+                if unit not in _LENGTH_IN_M:
+                    self.file.close()
+                    raise ValueError(f"{self.path}: unknown position unit {unit!r}")
+                self.position_unit = unit
             necks = self.file.get(NECKS + "/value")
             self.neck_capacity = None if necks is None else int(necks.shape[1])
             if self.neck_capacity is None and neck_capacity is not None:
@@ -164,11 +251,16 @@ class TrajectoryWriter:
         f = self.file
         h5md = f.create_group("h5md")
         h5md.attrs["version"] = np.array(H5MD_VERSION, dtype=np.int32)
-        h5md.create_group("author").attrs["name"] = author
+        h5md.create_group("author").attrs["name"] = author or default_author()
         creator = h5md.create_group("creator")
         creator.attrs["name"] = "sootdem"
         creator.attrs["version"] = version
+        units = h5md.create_group("modules/units")
+        units.attrs["version"] = np.array(UNITS_MODULE_VERSION, dtype=np.int32)
+        # Variable-length strings, as MDAnalysis writes and reads them (it looks units up as str).
+        units.attrs["system"] = "SI"
         particles = f.create_group(PARTICLES)
+        f[PARTICLES_ALIAS] = particles
         box = particles.create_group("box")
         box.attrs["dimension"] = np.int32(3)
         # The aggregate lives in open space: no box edges, and H5MD says so with "none" on every axis.
@@ -208,39 +300,35 @@ class TrajectoryWriter:
             chunks = (scalar_chunk,)
         value = group.create_dataset("value", shape=(0,) + tuple(tail), maxshape=maxshape, dtype=dtype,
                                      chunks=chunks, fillvalue=fill)
-        if unit is not None:
+        if unit:  # dimensionless data carries no unit attribute (H5MD units module)
             value.attrs["unit"] = unit
             # H5MD puts the unit on the value dataset; the copy on the group serves tools that look there.
             group.attrs["unit"] = unit
         return group
 
-    @staticmethod
-    def _append(group, step, time, value) -> None:
-        steps = group["step"]
-        count = steps.shape[0]
-        if count and int(steps[count - 1]) >= int(step):
-            raise ValueError(f"{group.name}: step {int(step)} does not come after the last written step "
-                             f"{int(steps[count - 1])} (resuming? call truncate_after first)")
-        for name in ("step", "time", "value"):
-            group[name].resize(count + 1, axis=0)
-        steps[count] = step
-        group["time"][count] = time
-        group["value"][count] = value
-
-    @staticmethod
-    def _append_many(group, steps_new: np.ndarray, times_new: np.ndarray, values: np.ndarray) -> None:
-        steps = group["step"]
-        count = steps.shape[0]
+    def _append_many(self, group, steps_new: np.ndarray, times_new: np.ndarray, values: np.ndarray) -> None:
         m = steps_new.shape[0]
         if m == 0:
             return
-        if np.any(np.diff(steps_new) <= 0) or (count and int(steps[count - 1]) >= int(steps_new[0])):
-            raise ValueError(f"{group.name}: steps must increase (resuming? call truncate_after first)")
-        for name in ("step", "time", "value"):
-            group[name].resize(count + m, axis=0)
-        steps[count:] = steps_new
-        group["time"][count:] = times_new
-        group["value"][count:] = values
+        # Dataset handles and the last written step, kept per element: h5py's name lookups cost more than the
+        # writes for the small datasets of a frame (observables).
+        held = self._handles.get(group.name)
+        if held is None:
+            steps_ds, times_ds, values_ds = group["step"], group["time"], group["value"]
+            count = steps_ds.shape[0]
+            held = [steps_ds, times_ds, values_ds, count, int(steps_ds[count - 1]) if count else None]
+            self._handles[group.name] = held
+        steps_ds, times_ds, values_ds, count, last = held
+        if np.any(np.diff(steps_new) <= 0) or (last is not None and last >= int(steps_new[0])):
+            raise ValueError(f"{group.name}: step {int(steps_new[0])} does not come after the last written step "
+                             f"{last if last is not None else '-'} (resuming? call truncate_after first)")
+        for ds in (steps_ds, times_ds, values_ds):
+            ds.resize(count + m, axis=0)
+        steps_ds[count:] = steps_new
+        times_ds[count:] = times_new
+        values_ds[count:] = values
+        held[3] = count + m
+        held[4] = int(steps_new[-1])
 
     def _neck_group(self, capacity: int):
         created = NECKS not in self.file
@@ -269,12 +357,18 @@ class TrajectoryWriter:
     # ---------------------------------------------------------------------------------------------------
     # public API
 
+    # Frames held at most this many bytes before they are written, whatever flush_every_s says.
+    MAX_PENDING_BYTES = 64 << 20
+
     def append_frame(self, step: int, time: float, positions, velocities=None, angular_velocities=None,
                      radius=None, ids=None, necks=None, neck_data: Mapping[str, Any] | None = None,
                      observables: Mapping[str, Any] | None = None, *, forces=None,
                      unit: Mapping[str, str] | None = None) -> None:
-        """Append one frame. Arrays are SI (m, m s-1, rad s-1, N); ``necks`` (K,2) with ``neck_data`` rows
+        """Append one frame. Arrays are SI (m, m s-1, rad s-1, N; positions are stored in
+        :attr:`position_unit`); ``necks`` (K,2) with ``neck_data`` rows
         aligned to them; ``observables`` are scalars or small 1-D arrays sampled at this frame."""
+        import time as clock
+
         n = self.n
         per_particle = (("position", positions, (n, 3), np.float64),
                         ("velocity", velocities, (n, 3), np.float64),
@@ -282,39 +376,86 @@ class TrajectoryWriter:
                         ("force", forces, (n, 3), np.float64),
                         ("radius", radius, (n,), np.float64),
                         ("id", ids, (n,), np.int64))
+        last = self._pending[-1]["step"] if self._pending else self._last_step
+        if last is not None and int(step) <= last:
+            raise ValueError(f"step {int(step)} does not come after the last appended step {last} "
+                             f"(resuming? call truncate_after first)")
+        frame: dict[str, Any] = {"step": int(step), "time": float(time), "particles": {}, "necks": None,
+                                 "neck_data": {}, "observables": {}, "unit": unit}
         for name, data, shape, dtype in per_particle:
             if data is None:
                 continue
-            arr = np.asarray(data, dtype=dtype)
+            arr = np.array(data, dtype=dtype)
             if arr.shape != shape:
                 raise ValueError(f"{name} has shape {arr.shape}, expected {shape}")
-            group = self._element(f"{PARTICLES}/{name}", shape, dtype, self.PARTICLE_UNITS[name])
-            self._append(group, step, time, arr)
+            if name == "position":
+                arr = arr / _LENGTH_IN_M[self.position_unit]
+            frame["particles"][name] = arr
         if necks is not None:
-            pairs = np.asarray(necks, dtype=np.int64).reshape(-1, 2)
-            k = pairs.shape[0]
-            self._grow_necks(max(k, self.neck_capacity or 0))
-            cap = self.neck_capacity
-            row = np.full((cap, 2), -1, dtype=np.int64)
-            row[:k] = pairs
-            self._append(self.file[NECKS], step, time, row)
+            pairs = np.array(necks, dtype=np.int64).reshape(-1, 2)
+            frame["necks"] = pairs
             for name, values in (neck_data or {}).items():
-                vals = np.asarray(values, dtype=np.float64).reshape(-1)
-                if vals.size != k:
-                    raise ValueError(f"neck data '{name}' has {vals.size} values for {k} necks")
-                uname = (unit or {}).get(name, observable_unit(name, self.NECK_DATA_UNITS))
-                group = self._element(f"{NECK_DATA}/{_check_name(name)}", (cap,), np.float64, uname,
-                                      fill=np.nan, growable_axis1=True)
-                if group["value"].shape[1] < cap:
-                    group["value"].resize(cap, axis=1)
-                data = np.full(group["value"].shape[1], np.nan)
-                data[:k] = vals
-                self._append(group, step, time, data)
+                vals = np.array(values, dtype=np.float64).reshape(-1)
+                if vals.size != pairs.shape[0]:
+                    raise ValueError(f"neck data '{name}' has {vals.size} values for {pairs.shape[0]} necks")
+                frame["neck_data"][_check_name(name)] = vals
         elif neck_data:
             raise ValueError("neck_data given without necks")
-        if observables:
-            self._observables(step, time, observables, unit, flush=False)
-        self.file.flush()
+        for name, value in (observables or {}).items():
+            arr = np.array(value, dtype=np.float64)
+            if arr.ndim > 1:
+                raise ValueError(f"observable '{name}' must be a scalar or a 1-D array per sample")
+            frame["observables"][_check_name(name)] = arr
+        if not self._pending:
+            self._pending_since = clock.monotonic()
+        self._pending.append(frame)
+        self._last_step = frame["step"]
+        self._pending_bytes += sum(a.nbytes for a in frame["particles"].values())
+        if (self.flush_every_s <= 0.0 or self._pending_bytes > self.MAX_PENDING_BYTES
+                or clock.monotonic() - self._pending_since >= self.flush_every_s):
+            self.flush()
+
+    def _write_pending(self) -> None:
+        """Write the held frames: per dataset one resize and one write for all of them."""
+        frames, self._pending, self._pending_bytes = self._pending, [], 0
+        if not frames:
+            return
+        steps = np.array([f["step"] for f in frames], dtype=np.int64)
+        times = np.array([f["time"] for f in frames], dtype=np.float64)
+        for name in frames[0]["particles"]:
+            have = [k for k, f in enumerate(frames) if name in f["particles"]]
+            values = np.stack([frames[k]["particles"][name] for k in have])
+            unit = self.position_unit if name == "position" else self.PARTICLE_UNITS[name]
+            group = self._element(f"{PARTICLES}/{name}", values.shape[1:], values.dtype, unit)
+            self._append_many(group, steps[have], times[have], values)
+        necked = [k for k, f in enumerate(frames) if f["necks"] is not None]
+        if necked:
+            self._grow_necks(max(max(frames[k]["necks"].shape[0] for k in necked), self.neck_capacity or 0))
+            cap = self.neck_capacity
+            rows = np.full((len(necked), cap, 2), -1, dtype=np.int64)
+            for r, k in enumerate(necked):
+                rows[r, :frames[k]["necks"].shape[0]] = frames[k]["necks"]
+            self._append_many(self.file[NECKS], steps[necked], times[necked], rows)
+            names = dict.fromkeys(name for k in necked for name in frames[k]["neck_data"])
+            for name in names:
+                have = [k for k in necked if name in frames[k]["neck_data"]]
+                unit = frames[have[0]]["unit"] or {}
+                uname = unit.get(name, observable_unit(name, self.NECK_DATA_UNITS))
+                group = self._element(f"{NECK_DATA}/{name}", (cap,), np.float64, uname, fill=np.nan,
+                                      growable_axis1=True)
+                if group["value"].shape[1] < cap:
+                    group["value"].resize(cap, axis=1)
+                data = np.full((len(have), group["value"].shape[1]), np.nan)
+                for r, k in enumerate(have):
+                    vals = frames[k]["neck_data"][name]
+                    data[r, :vals.size] = vals
+                self._append_many(group, steps[have], times[have], data)
+        names = dict.fromkeys(name for f in frames for name in f["observables"])
+        for name in names:
+            have = [k for k, f in enumerate(frames) if name in f["observables"]]
+            self._observables(steps[have], times[have], {name: np.stack([frames[k]["observables"][name]
+                                                                         for k in have])},
+                              frames[have[0]]["unit"], flush=False)
 
     def append_observables(self, step, time, values: Mapping[str, Any],
                            unit: Mapping[str, str] | None = None) -> None:
@@ -323,6 +464,7 @@ class TrajectoryWriter:
         ``step`` and ``time`` are scalars (one sample) or 1-D arrays of M samples, in which case every value is
         an (M,) or (M, D) array; batching keeps a force curve of 10^4 points from costing 10^4 flushes.
         """
+        self._write_pending()
         self._observables(step, time, values, unit, flush=True)
 
     def _observables(self, step, time, values, unit, flush: bool) -> None:
@@ -342,12 +484,25 @@ class TrajectoryWriter:
                 self._append_many(group, steps.astype(np.int64), np.asarray(time, dtype=np.float64).reshape(-1),
                                   arr)
             else:
-                self._append(group, int(steps), float(time), arr)
+                self._append_many(group, steps.reshape(1).astype(np.int64), np.array([float(time)]), arr[None])
         if flush:
             self.file.flush()
 
+    def set_necks_inserted(self, count: int) -> None:
+        """Record how many necks the deck inserted (before ``frac_necks`` / ``break_n_necks``): the
+        denominator of the neck fraction ``sootdem analyze`` reports (attribute ``necks_inserted`` of
+        /connectivity/necks)."""
+        group = self._neck_group(self.neck_capacity or 1) if NECKS not in self.file else self.file[NECKS]
+        if self.neck_capacity is None:
+            self.neck_capacity = int(group["value"].shape[1])
+        group.attrs["necks_inserted"] = np.int64(count)
+        self.file.flush()
+
     def truncate_after(self, step: int) -> None:
         """Drop every sample with a step greater than ``step`` from every element."""
+        self.flush()
+        self._last_step = None
+        self._handles.clear()
         groups = []
 
         def visit(name, obj):
@@ -365,11 +520,13 @@ class TrajectoryWriter:
         self.file.flush()
 
     def flush(self) -> None:
+        """Write the held frames and flush the file: everything appended so far is then readable."""
+        self._write_pending()
         self.file.flush()
 
     def close(self) -> None:
         if getattr(self, "file", None) is not None and self.file.id.valid:
-            self.file.flush()
+            self.flush()
             self.file.close()
 
     def __enter__(self) -> "TrajectoryWriter":
@@ -393,6 +550,12 @@ class TrajectoryReader:
         try:
             self.file = h5py.File(self.path, "r", locking=False)
         except (TypeError, ValueError):  # pragma: no cover - HDF5 builds without the locking switch
+            self.file = h5py.File(self.path, "r")
+        except OSError as exc:
+            # This process already holds the file open with locking (an MDAnalysis Universe in the same
+            # notebook, say): HDF5 then refuses other locking flags, so take the ones it has.
+            if "locking" not in str(exc):
+                raise
             self.file = h5py.File(self.path, "r")
         if "h5md" not in self.file or PARTICLES + "/position" not in self.file:
             self.file.close()
@@ -425,7 +588,8 @@ class TrajectoryReader:
         return k if k < steps.shape[0] and int(steps[k]) == step else None
 
     def frame(self, k: int) -> dict:
-        """Frame ``k`` (negative counts from the end): arrays in SI, ``None`` where not written."""
+        """Frame ``k`` (negative counts from the end): arrays in SI (positions in m whatever unit the file
+        stores them in), ``None`` where not written."""
         n = self.n_frames
         if k < 0:
             k += n
@@ -437,8 +601,8 @@ class TrajectoryReader:
                  "forces": "force", "radius": "radius", "ids": "id"}
         for key, name in names.items():
             group = self.file.get(f"{PARTICLES}/{name}")
-            idx = None if group is None else (k if group is self._pos else self._index(group, step))
-            out[key] = None if idx is None else group["value"][idx]
+            idx = None if group is None else (k if name == "position" else self._index(group, step))
+            out[key] = None if idx is None else to_si(group["value"][idx], _unit_attr(group["value"]))
         out["necks"] = None
         out["neck_data"] = {}
         necks = self.file.get(NECKS)
@@ -463,6 +627,13 @@ class TrajectoryReader:
         for k in range(self.n_frames):
             yield self.frame(k)
 
+    @property
+    def necks_inserted(self) -> int | None:
+        """How many necks the run's deck inserted, or None when the file does not say (older files)."""
+        necks = self.file.get(NECKS)
+        value = None if necks is None else necks.attrs.get("necks_inserted")
+        return None if value is None else int(value)
+
     def observable_names(self) -> list[str]:
         group = self.file.get(OBSERVABLES)
         return sorted(group) if group is not None else []
@@ -478,8 +649,12 @@ class TrajectoryReader:
         dset = self.file.get(element.strip("/") + "/value")
         if dset is None:
             return None
-        unit = dset.attrs.get("unit")
-        return unit.decode() if isinstance(unit, bytes) else unit
+        return _unit_attr(dset)
+
+    def particle_values(self, name: str) -> np.ndarray:
+        """Every frame of a per-particle element (``position``, ``velocity``, ...) at once, in SI."""
+        dset = self.file[f"{PARTICLES}/{name}/value"]
+        return to_si(dset[()], _unit_attr(dset))
 
     def parameters(self) -> dict:
         params = self.file.get("parameters")

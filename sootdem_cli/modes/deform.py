@@ -209,7 +209,7 @@ class DeformRun(ModeRun):
         table["load_tensile"] = load["energy_tensile"]
         table["load_compressive"] = load["energy_compressive"]
         table["load_shear"] = load["energy_shear"]
-        return {k: v[sim.state.neck_alive > 0] for k, v in table.items()}
+        return {**super().neck_data(sim), **{k: v[sim.state.neck_alive > 0] for k, v in table.items()}}
 
     def extra_state(self):
         return {"loaded": self.loaded, "load_step": getattr(self, "load_step", None)}
