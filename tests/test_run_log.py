@@ -91,7 +91,8 @@ def test_a_crash_leaves_every_flushed_frame_readable(tmp_path):
     assert proc.returncode == 1
     with TrajectoryReader(path) as r:
         assert r.n_frames == 3 and r.steps.tolist() == [0, 1, 2]
-        assert np.all(r.frame(2)["positions"] == 2.0)
+        # Positions are stored in nm and read back in m: equal to round-off (docs/outputs.md).
+        np.testing.assert_allclose(r.frame(2)["positions"], 2.0, rtol=1e-15, atol=0.0)
         assert r.observable("e")[2].tolist() == [0.0, 1.0, 2.0]
 
 
