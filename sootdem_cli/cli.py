@@ -413,12 +413,25 @@ def _frame_source(path: Path, agg_type, r_part):
               "force_displacement, neck_energies, snapshot_first, snapshot_last).")
 @handle_errors
 def plot_cmd(outdir: Path, which) -> None:
-    """Write PNG plots of a run into OUTDIR/plots.
+    """Write PNG plots of a run, or of a sweep's statistics, into OUTDIR/plots.
+
+    A sweep folder (one with sweep.json) gets the figures of its study (the histograms, curves and series
+    `sootdem collect` describes); --only applies to single runs.
 
     \b
-    Example:
+    Examples:
       sootdem plot out/restructure_example
+      sootdem plot inputs/studies/deform/sweep
     """
+    from sootdem_cli.ensemble.sweep import MANIFEST
+
+    if (outdir / MANIFEST).is_file():
+        from sootdem_cli.ensemble.collect import collect
+
+        for path in collect(outdir, plots=True).files:
+            if path.suffix == ".png":
+                click.echo(f"wrote {path}")
+        return
     from sootdem_cli.analysis.plots import make_plots
 
     for path in make_plots(outdir, which=list(which) or None):

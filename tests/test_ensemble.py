@@ -410,6 +410,9 @@ n_seeds = {n_seeds}
     assert result.count("ok") == 2 * n_seeds - 2 and result.count("failed") == 1 and result.count("pending") == 1
     for row in result.afm:
         group, feature = row["coating.f_coat_max"], row["feature"]
+        if feature == "n_peaks":  # these fake runs have no peak counts (tests/test_afm_study.py has them)
+            assert row["n"] == 0
+            continue
         mode, sigma = TRUE[group][feature]
         runs = n_seeds - (2 if group == 1e-11 else 0)
         assert row["n_runs"] == runs
@@ -434,7 +437,7 @@ n_seeds = {n_seeds}
         png = project / "out" / "plots" / f"afm_{feature}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     stats = (project / "out" / "afm_statistics.csv").read_text().splitlines()
-    assert len(stats) == 1 + 2 * len(AFM_FEATURES)
+    assert len(stats) == 1 + 2 * (len(AFM_FEATURES) + 1)  # and a peaks-per-curve row per group
 
     import h5py
 

@@ -327,10 +327,18 @@ def _plot_force_displacement(run: _Run):
 
     fig = _figure((8.0, 5.0))
     ax = fig.add_subplot()
+    # The axes follow the filtered force, what the cantilever measures: the raw force's contact spikes
+    # (hundreds of nN, thousands of times the adhesion peaks) would flatten it to a line. They are clipped.
+    lo, hi = float(min(f.min(), 0.0)), float(max(f.max(), 0.0))
+    pad = 0.08 * (hi - lo) if hi > lo else max(abs(hi), 1e-12)
+    ylim = ((lo - pad) * 1e9, (hi + pad) * 1e9)
     if raw is not None and np.any(np.isfinite(raw)) and not np.array_equal(raw, f):
-        ax.plot(d * 1e9, raw * 1e9, color="0.75", lw=0.7, label="raw", zorder=1)
-    ax.plot(d * 1e9, f * 1e9, color="C0", lw=1.1, label="force", zorder=2)
+        off = np.any((raw * 1e9 < ylim[0]) | (raw * 1e9 > ylim[1]))
+        label = (f"raw (clipped; {np.nanmin(raw) * 1e9:.3g} to {np.nanmax(raw) * 1e9:.3g} nN)" if off else "raw")
+        ax.plot(d * 1e9, raw * 1e9, color="0.75", lw=0.7, label=label, zorder=1)
+    ax.plot(d * 1e9, f * 1e9, color="C0", lw=1.1, label="force (cantilever-filtered)", zorder=2)
     ax.axhline(0.0, color="0.5", lw=0.6, zorder=0)
+    ax.set_ylim(*ylim)
     info = []
     if feat is not None and feat["n_peaks"]:
         peaks = feat["peaks"]
@@ -339,11 +347,10 @@ def _plot_force_displacement(run: _Run):
         # Each drop is drawn at its peak's abscissa: in a sawtooth the force jumps back almost vertically.
         ax.vlines(px, pf, np.array([p["trough_force"] for p in peaks]) * 1e9, colors="C3", lw=1.0, zorder=3)
         ax.plot(px, pf, "v", color="C3", ms=7, label=f"peaks ({feat['n_peaks']})", zorder=4)
-        mid_last = 0.5 * (pf[-1] + peaks[-1]["trough_force"] * 1e9)
-        ax.annotate(f"F_max = {feat['F_max'] * 1e9:.3g} nN", (px[0], pf[0]), xytext=(8, 2),
-                    textcoords="offset points", fontsize=8, color="C3", va="bottom")
-        ax.annotate(f"dF_final = {feat['dF_final'] * 1e9:.3g} nN", (px[-1], mid_last),
-                    xytext=(8, 0), textcoords="offset points", fontsize=8, color="C3", va="center")
+        # Peaks are numbered (the values are in the box): labels with values would overlap on close peaks.
+        for k, (x_k, f_k) in enumerate(zip(px, pf), start=1):
+            ax.annotate(str(k), (x_k, f_k), xytext=(0, -11), textcoords="offset points", fontsize=7,
+                        color="C3", ha="center", va="top")
         info.append(f"peaks: {feat['n_peaks']}")
         info.append(f"F_max = {feat['F_max'] * 1e9:.3g} nN")
         info.append(f"dF_final = {feat['dF_final'] * 1e9:.3g} nN")

@@ -352,6 +352,9 @@ _DEPOSIT = _table("deposit", "drop an aggregate onto the substrate", [
     _real("deposit", "rot_x", "deg", 0.0, "rotation about x (applied last)"),
     _real("deposit", "rot_y", "deg", 0.0, "rotation about y"),
     _real("deposit", "rot_z", "deg", 0.0, "rotation about z (applied first)"),
+    _str("deposit", "orientation", "given", "given: as in the file, turned by rot_x, rot_y, rot_z; stable: turned "
+         "so that the face of its convex hull nearest its centre of mass faces the substrate (a resting "
+         "orientation of a rigid body), then by rot_z about the vertical", ("given", "stable")),
     _real("deposit", "lift", "r_part", 1.1, "height of the lowest centre above the substrate", GT0),
     _real("deposit", "ke_stop", "J", None, "stop when the kinetic energy falls below this", GE0),
 ], required_in=("deposit",), modes=("deposit",), mode_table=True)
@@ -366,6 +369,9 @@ _DEFORM = _table("deform", "pull two primaries apart with a constant force", [
 
 _AFM = _table("afm", "AFM indentation and retraction (tip motion keys are in [tip])", [
     _int("afm", "target", None, "primary under the tip (default: a random unhindered one)", GE0),
+    _real("afm", "detach_gap", "m", None, "stop the run once, after the reversal, every primary is farther than "
+          "this from the tip, or from the substrate (carried off), and the cantilever has settled "
+          "(10 / omega_trans later); default: run to t_tot", GT0),
 ], required_in=("afm",), modes=("afm",), mode_table=True)
 
 _RESTRUCTURE = _table("restructure", "restructuring by capillary forces", [

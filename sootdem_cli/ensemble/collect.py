@@ -7,8 +7,10 @@
 * afm runs: for each feature of the AFM paper the log-normal fit (scipy, location fixed at 0) per group of
   runs, a group being one combination of the varied parameters other than the seed and the aggregate.
   Every intermediate dF, dx and dE of every run in the group is one sample. Written as
-  ``afm_statistics.csv`` and ``afm_tables.md`` (the layout of the paper's Tables 1-3, in nN, um and fJ) and
-  ``plots/afm_<feature>.png`` (histograms with the fitted densities).
+  ``afm_statistics.csv`` and ``afm_tables.md`` (the layout of the paper's Tables 1-3, in nN, um and fJ, with
+  the paper's own rows beside them, and the peaks per curve; ensemble/afm_paper.py) and
+  ``plots/afm_<feature>.png`` (histograms with the fitted densities over the experiment's) and
+  ``plots/afm_example_curves.png`` (example force curves with their detected peaks).
 * restructure runs: final coordination number, convexity (3-D and mean 2-D) and radius of gyration
   against neck.frac_necks, mean and sample standard deviation over the runs of each point (seeds,
   aggregates), as ``restructure_statistics.csv`` and ``plots/restructure_vs_frac_necks.png``.
@@ -282,17 +284,14 @@ def _afm_samples(runs: list[_RunData], feature: str) -> tuple[np.ndarray, int]:
     return np.asarray(values, dtype=np.float64), dropped
 
 
-def _fmt_fit(mode: float, sigma: float) -> str:
-    if not (math.isfinite(mode) and math.isfinite(sigma)):
-        return "-"
-    return f"{mode:.3g} / {sigma:.2f}"
-
-
 def _afm_statistics(runs: list[_RunData], keys: list[str], folder: Path, plots: bool,
                     files: list[Path], notes: list[str]) -> tuple[list[dict], str]:
+    from sootdem_cli.ensemble import afm_paper
+
     ok = [r for r in runs if r.status == "ok"]
     groups = _groups(ok, keys)
     rows: list[dict] = []
+    peak_rows: dict[str, dict] = {}
     samples: dict[str, list[tuple[str, np.ndarray, dict]]] = {f: [] for f in AFM_FEATURES}
     for values, members in groups.values():
         label = _group_label(keys, values)
@@ -303,31 +302,33 @@ def _afm_statistics(runs: list[_RunData], keys: list[str], folder: Path, plots: 
             row = {"group": label, **dict(zip(keys, values)), "feature": feature, "unit": unit,
                    "n": fit["n"], "n_runs": len(members), "n_dropped": dropped,
                    "mode": fit["mode"] * factor, "sigma": fit["sigma"], "median": fit["median"] * factor,
-                   "mode_si": fit["mode"], "median_si": fit["median"]}
+                   "mode_si": fit["mode"], "median_si": fit["median"],
+                   **_sample_range(x * factor), **afm_paper.paper_columns(feature, fit["mode"] * factor)}
             rows.append(row)
             samples[feature].append((label, x * factor, row))
             if dropped:
                 notes.append(f"{label}: {feature}: {dropped} missing or non-positive values left out of the fit")
+        peaks = afm_paper.peak_count_row(afm_paper.peak_counts([r.summary for r in members]))
+        peak_rows[label] = peaks
+        rows.append({"group": label, **dict(zip(keys, values)), "feature": "n_peaks", "unit": "per curve",
+                     "n": peaks["n"], "n_runs": len(members), "n_dropped": 0, "mode": peaks["mode"],
+                     "median": peaks["median"], "mean": peaks["mean"], "min": peaks["min"], "max": peaks["max"],
+                     "share_in_paper_range": peaks["share_in_paper_range"], "histogram": peaks["histogram"],
+                     "paper_bare_range": "%d-%d" % afm_paper.PAPER_PEAKS["bare"],
+                     "paper_thinly_range": "%d-%d" % afm_paper.PAPER_PEAKS["thinly coated"]})
 
-    lines = []
-    for title, feats in AFM_TABLES:
-        lines.append(f"### {title}")
-        lines.append("| group | runs | " + " | ".join(feats) + " |")
-        lines.append("|---|---|" + "---|" * len(feats))
-        for values, members in groups.values():
-            label = _group_label(keys, values)
-            cells = []
-            for feat in feats:
-                row = next(r for r in rows if r["group"] == label and r["feature"] == feat)
-                cells.append(_fmt_fit(row["mode"], row["sigma"]))
-            lines.append(f"| {label} | {len(members)} | " + " | ".join(cells) + " |")
-        lines.append("")
-    text = "\n".join(lines)
+    fits_by_group = []
+    for values, members in groups.values():
+        label = _group_label(keys, values)
+        fits_by_group.append((label, len(members), {r["feature"]: r for r in rows if r["group"] == label}))
+    text = afm_paper.comparison_text(AFM_TABLES, fits_by_group, peak_rows)
 
     from sootdem_cli.io.atomic import atomic_write_text
 
     cols = ["group", *keys, "feature", "unit", "n", "n_runs", "n_dropped", "mode", "sigma", "median",
-            "mode_si", "median_si"]
+            "mode_si", "median_si", "mean", "min", "max", "paper_bare_mode", "paper_bare_sigma",
+            "paper_thinly_mode", "paper_thinly_sigma", "mode_over_paper_bare", "share_in_paper_range",
+            "histogram", "paper_bare_range", "paper_thinly_range"]
     _write_csv(folder / "afm_statistics.csv", rows, cols)
     atomic_write_text(folder / "afm_tables.md", text)
     files += [folder / "afm_statistics.csv", folder / "afm_tables.md"]
@@ -339,7 +340,17 @@ def _afm_statistics(runs: list[_RunData], keys: list[str], folder: Path, plots: 
             path = folder / "plots" / f"afm_{feature}.png"
             _plot_histograms(path, feature, samples[feature])
             files.append(path)
+        examples = afm_paper.example_runs({_group_label(keys, v): m for v, m in groups.values()})
+        path = folder / "plots" / "afm_example_curves.png"
+        if afm_paper.plot_example_curves(path, examples):
+            files.append(path)
     return rows, text
+
+
+def _sample_range(x: np.ndarray) -> dict:
+    if not x.size:
+        return {"mean": math.nan, "min": math.nan, "max": math.nan}
+    return {"mean": float(x.mean()), "min": float(x.min()), "max": float(x.max())}
 
 
 def _plot_histograms(path: Path, feature: str, groups: list[tuple[str, np.ndarray, dict]]) -> None:
@@ -355,7 +366,12 @@ def _plot_histograms(path: Path, feature: str, groups: list[tuple[str, np.ndarra
     edges = np.histogram_bin_edges(pooled, bins="auto")
     if edges.size > 41:
         edges = np.linspace(pooled.min(), pooled.max(), 41)
-    grid = np.linspace(0.0, edges[-1], 400)[1:]
+    from sootdem_cli.ensemble.afm_paper import PAPER_FITS, paper_density
+
+    paper_modes = [m for m, _s in PAPER_FITS.get(feature, {}).values()]
+    # Wide enough for the paper's densities too, whose modes may lie far from sootdem's samples.
+    top = max([edges[-1]] + [3.0 * m for m in paper_modes])
+    grid = np.linspace(0.0, top, 600)[1:]
     for i, (label, x, row) in enumerate(groups):
         if not x.size:
             continue
@@ -366,9 +382,15 @@ def _plot_histograms(path: Path, feature: str, groups: list[tuple[str, np.ndarra
             ax.plot(grid, lognorm.pdf(grid, row["sigma"], scale=row["median"]), color=color, lw=1.8)
             text += f", mode {row['mode']:.3g} {unit}, sigma {row['sigma']:.2f}"
         ax.plot([], [], color=color, lw=6, alpha=0.5, label=text)
+    for sample, style in (("bare", "-"), ("thinly coated", ":")):
+        dens = paper_density(feature, sample, grid)
+        if dens is not None:
+            mode, sigma = PAPER_FITS[feature][sample]
+            ax.plot(grid, dens, color="k", ls=style, lw=1.3,
+                    label=f"experiment, {sample}: mode {mode:.3g} {unit}, sigma {sigma:.2f}")
     ax.set_xlabel(f"{feature} ({unit})")
     ax.set_ylabel(f"probability density (1/{unit})")
-    ax.set_title(f"{feature}: histogram and log-normal fit")
+    ax.set_title(f"{feature}: sootdem histogram and log-normal fit, experiment's fits (black)", fontsize=9)
     ax.legend(fontsize=7, frameon=False)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=120)

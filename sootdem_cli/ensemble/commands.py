@@ -144,8 +144,9 @@ def collect_cmd(sweepdir: Path, as_json: bool, no_plots: bool) -> None:
       afm_statistics.csv, afm_tables.md afm runs: log-normal mode and sigma of F_max, dF, dF_final,
                                         dx_initial, dx, dx_final, E_total, dE_initial, dE, dE_final per
                                         group (varied parameters other than seed and aggregate), in nN,
-                                        um and fJ as in the AFM paper's Tables 1-3
-      plots/afm_<feature>.png           histograms with the fitted log-normal densities
+                                        um and fJ, beside the AFM paper's Tables 1-3; peaks per curve
+      plots/afm_<feature>.png           histograms with the fitted log-normals over the experiment's
+      plots/afm_example_curves.png      example force curves with their detected peaks
       restructure_statistics.csv        restructure runs: final coordination number, convexity 3-D and
       plots/restructure_vs_frac_necks.png  2-D, Rg against neck.frac_necks, mean and std over seeds
 

@@ -7,6 +7,7 @@ import numpy as np
 
 from sootdem_cli.analysis.afm_features import extract_features
 from sootdem_cli.engine import params as p
+from sootdem_cli.engine.kernels.facets import closest_point_body
 from sootdem_cli.errors import DeckError
 from sootdem_cli.io.atomic import atomic_write_text
 from sootdem_cli.modes.common import deck_tables, load_aggregate, setup_necks
@@ -51,7 +52,49 @@ class AfmRun(ModeRun):
                            record_capacity=self.n_steps // self.record_period + 2)
         scene.P[p.TIP_Z0] = apex[2]
         scene.IP[p.RECORD_PERIOD] = self.record_period
+        gap = deck.get("afm", "detach_gap")
+        self.detach_gap = float(gap) if gap is not None else None
+        self.t_reversal = float(deck.get("tip", "t_reversal"))
+        # The critically damped filter's step response misses by (1 + x) e^-x, x = omega t: 5e-4 at x = 10.
+        self.settle_time = 10.0 / float(deck.get("tip", "omega_trans"))
         return scene
+
+    def check_every(self):
+        return max(self.dump_period // 10, 1) if self.detach_gap is not None else 0
+
+    def tip_gaps(self, sim) -> np.ndarray:
+        """Surface gap of every primary to the tip body (negative: touching)."""
+        s = sim.state
+        return np.array([closest_point_body(s.x[i, 0], s.x[i, 1], s.x[i, 2], s.tip_tris, 0.0, 0.0,
+                                            s.tip_state[p.TS_OFFSET])[3] - s.radius[i] for i in range(len(s.x))])
+
+    def detached_from(self, sim) -> str | None:
+        """What the aggregate has let go of: the tip, or the substrate (carried off on the tip), or None."""
+        s = sim.state
+        if self.tip_gaps(sim).min() > self.detach_gap:
+            return "the tip"
+        if (s.x[:, 2] - s.radius).min() > self.detach_gap:
+            return "the substrate"
+        return None
+
+    def should_stop(self, sim):
+        # Once the retracting tip has left the aggregate behind, or carries all of it off the substrate, the
+        # rest of t_tot records only the cantilever settling (and the weight of what hangs on the tip): stop
+        # after it has settled.
+        if self.detach_gap is None or sim.time <= self.t_reversal:
+            return None
+        what = self.detached_from(sim)
+        if what is None:
+            self.detached_at = None
+            return None
+        if self.detached_at is None:
+            self.detached_at = sim.time
+        if sim.time - self.detached_at >= self.settle_time:
+            return (f"detached from {what}: every primary farther than afm.detach_gap = {self.detach_gap:.3g} m "
+                    f"from it since t = {self.detached_at:.4e} s, cantilever settled")
+        return None
+
+    detached_at = None
 
     def meshes(self, sim):
         s = sim.state
@@ -96,10 +139,11 @@ class AfmRun(ModeRun):
     curve_n = 0
 
     def extra_state(self):
-        return {"curve_n": self.curve_n}
+        return {"curve_n": self.curve_n, "detached_at": self.detached_at}
 
     def restore_extra_state(self, state):
         self.curve_n = int(state["curve_n"])
+        self.detached_at = state.get("detached_at")
 
 
 def run(deck, outdir, quiet=False, argv=None, resume=False):

@@ -8,7 +8,7 @@ from sootdem_cli.errors import DeckError
 from sootdem_cli.modes.common import deck_tables, load_aggregate, setup_necks
 from sootdem_cli.modes.driver import ModeRun
 from sootdem_cli.scene.build import make_scene
-from sootdem_cli.scene.geometry import mesh_of, rotation_xyz, substrate_triangles
+from sootdem_cli.scene.geometry import mesh_of, rotation_xyz, stable_rotation, substrate_triangles
 
 
 def require_substrate(deck, mode: str):
@@ -28,8 +28,11 @@ class DepositRun(ModeRun):
         self.neck_report = setup.report
         x = setup.x
         com = x.mean(axis=0)
-        rot = rotation_xyz(float(deck.get("deposit", "rot_x", 0.0)), float(deck.get("deposit", "rot_y", 0.0)),
-                           float(deck.get("deposit", "rot_z", 0.0)))
+        if deck.get("deposit", "orientation", "given") == "stable":
+            rot = rotation_xyz(0.0, 0.0, float(deck.get("deposit", "rot_z", 0.0))) @ stable_rotation(x)
+        else:
+            rot = rotation_xyz(float(deck.get("deposit", "rot_x", 0.0)), float(deck.get("deposit", "rot_y", 0.0)),
+                               float(deck.get("deposit", "rot_z", 0.0)))
         x = (x - com) @ rot.T
         lift = float(deck.get("deposit", "lift", 1.1))
         # Lowest sphere surface (lift - 1) r_part above the substrate: 1.1 gives the reference's 1.1 r centre.

@@ -31,6 +31,37 @@ def rotation_xyz(rot_x: float, rot_y: float, rot_z: float) -> np.ndarray:
     return rx @ ry @ rz
 
 
+def stable_rotation(x: np.ndarray) -> np.ndarray:
+    """Rotation that turns the outward normal of the convex-hull face nearest the centroid of ``x`` to -z.
+
+    A rigid body pulled onto a plane rests on a hull face whose foot of the centroid lies inside it; the face
+    whose plane is nearest the centroid always qualifies (its foot cannot lie outside it, or a nearer face
+    would exist), and it is the orientation with the centroid lowest. Fewer than four points, or points in
+    one plane, have no such face: the identity is returned.
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    x = np.asarray(x, np.float64)
+    if len(x) < 4:
+        return np.eye(3)
+    try:
+        hull = ConvexHull(x)
+    except QhullError:
+        return np.eye(3)
+    centre = x.mean(axis=0)
+    # hull.equations rows are (n, c) with n . p + c <= 0 inside: the distance of the centre is -(n . centre + c).
+    dist = -(hull.equations[:, :3] @ centre + hull.equations[:, 3])
+    n = hull.equations[int(np.argmin(dist)), :3]
+    target = np.array([0.0, 0.0, -1.0])
+    axis = np.cross(n, target)
+    s, c = np.linalg.norm(axis), float(n @ target)
+    if s < 1e-12:
+        return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+    k = axis / s
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + s * kx + (1.0 - c) * (kx @ kx)
+
+
 def unhindered(x: np.ndarray, radius: np.ndarray) -> np.ndarray:
     """Primaries with no other primary above them within a horizontal distance of r_i + r_j (§8.3)."""
     from scipy.spatial import cKDTree
