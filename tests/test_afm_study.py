@@ -10,35 +10,40 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.test_modes import R, hamaker_pull_off, run_mode
+from tests.test_modes import R, run_mode
 
 
-def _one_primary_afm(tmp_path, aggregates, afm_table, t_tot=2e-8):
-    """The single-primary pull-off of test_modes (the tip lets go of a primary held by a strong substrate)."""
+def _one_primary_afm(tmp_path, aggregates, afm_table, a_substrate, t_tot=2e-8):
+    """The single-primary pull-off of test_modes: the tip lets go of a primary held by a strong substrate
+    (A = 1e-17 J), or carries it off a weak one (1e-19 J)."""
     a_tip, h0, v_afm, sharpness = 1e-18, 1e-9, 1.5, 1e8
     t_rev = math.acosh(math.exp(sharpness * (0.5 * R + 1e-11) / v_afm)) / sharpness
     path = aggregates.write("one", np.array([[0.0, 0.0, R]]))
     return run_mode(tmp_path, "afm", "afm", {
         "run": {"dt": 1e-13, "t_tot": t_tot, "n_dumps": 10}, "aggregate": {"path": path},
-        "substrate": {"A": 1e-17, "h0": h0},
+        "substrate": {"A": a_substrate, "h0": h0},
         "tip": {"A": a_tip, "h0": h0, "v_afm": v_afm, "t_reversal": t_rev, "reversal_sharpness": sharpness,
                 "omega_trans": 5e10, "n_force_pts": 2000},
         "afm": {"target": 0, **afm_table}})
 
 
 @pytest.mark.physics
-def test_afm_stops_once_detached(tmp_path, aggregates):
-    """With afm.detach_gap the run ends once every primary is that far from the retracting tip and the
-    cantilever filter has settled (10 / omega_trans later), with the same peak as the full run."""
+@pytest.mark.parametrize("a_substrate", [1e-19, 1e-17], ids=["carried_off", "tip_lets_go"])
+def test_afm_stops_once_detached(tmp_path, aggregates, a_substrate):
+    """With afm.detach_gap the run ends once no chain of primaries joins the retracting tip to the substrate
+    and the cantilever filter has settled (10 / omega_trans later), with the peak of the full run: whether
+    the tip lets go of the primary or carries it off the substrate."""
     gap, t_tot = 5e-9, 4e-8
-    summary, _out = _one_primary_afm(tmp_path, aggregates, {"detach_gap": gap}, t_tot=t_tot)
+    summary, out = _one_primary_afm(tmp_path, aggregates, {"detach_gap": gap}, a_substrate, t_tot=t_tot)
     assert "detached" in summary["stop_reason"]
-    # The tip leaves the primary (resting at z = R) at about v_afm (1.5 m/s) from t_reversal (7.4 ns) on:
-    # gap 5 nm after ~3.3 ns more, then 10 / 5e10 s = 0.2 ns of settling, checked every 0.4 ns (dump period / 10).
+    # The gap opens at about v_afm (1.5 m/s) from t_reversal (7.4 ns) on: 5 nm after ~3.3 ns more, then
+    # 10 / 5e10 s = 0.2 ns of settling, checked every 0.4 ns (dump period / 10).
     assert summary["t_end"] < 0.5 * t_tot
-    afm = summary["results"]["afm"]
-    assert afm["n_peaks"] == 1
-    assert afm["F_max"] == pytest.approx(hamaker_pull_off(1e-18, 1e-9), rel=0.01)
+    (tmp_path / "full").mkdir()
+    full, _ = _one_primary_afm(tmp_path / "full", aggregates, {}, a_substrate, t_tot=t_tot)
+    assert full["stop_reason"] is None and full["t_end"] == pytest.approx(t_tot)
+    assert summary["results"]["afm"]["n_peaks"] == full["results"]["afm"]["n_peaks"] == 1
+    assert summary["results"]["afm"]["F_max"] == pytest.approx(full["results"]["afm"]["F_max"], rel=1e-9)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])

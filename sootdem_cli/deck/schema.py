@@ -369,9 +369,10 @@ _DEFORM = _table("deform", "pull two primaries apart with a constant force", [
 
 _AFM = _table("afm", "AFM indentation and retraction (tip motion keys are in [tip])", [
     _int("afm", "target", None, "primary under the tip (default: a random unhindered one)", GE0),
-    _real("afm", "detach_gap", "m", None, "stop the run once, after the reversal, every primary is farther than "
-          "this from the tip, or from the substrate (carried off), and the cantilever has settled "
-          "(10 / omega_trans later); default: run to t_tot", GT0),
+    _real("afm", "detach_gap", "m", None, "stop the run once, after the reversal, no chain of primaries whose "
+          "surfaces are within this of each other joins the tip to the substrate (the tip let go, or carries "
+          "off a piece that touches nothing else) and the cantilever has settled (10 / omega_trans later); "
+          "default: run to t_tot", GT0),
 ], required_in=("afm",), modes=("afm",), mode_table=True)
 
 _RESTRUCTURE = _table("restructure", "restructuring by capillary forces", [

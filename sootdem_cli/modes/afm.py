@@ -68,30 +68,45 @@ class AfmRun(ModeRun):
         return np.array([closest_point_body(s.x[i, 0], s.x[i, 1], s.x[i, 2], s.tip_tris, 0.0, 0.0,
                                             s.tip_state[p.TS_OFFSET])[3] - s.radius[i] for i in range(len(s.x))])
 
-    def detached_from(self, sim) -> str | None:
-        """What the aggregate has let go of: the tip, or the substrate (carried off on the tip), or None."""
+    def load_path_broken(self, sim) -> bool:
+        """Whether nothing connects the tip to the substrate any more: in the graph of primaries joined where
+        their surfaces are within detach_gap (of each other, of the tip, of the substrate), the tip and the
+        substrate lie in different components. The tip then holds nothing, or carries off a piece that
+        touches nothing else."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+        from scipy.spatial import cKDTree
+
         s = sim.state
-        if self.tip_gaps(sim).min() > self.detach_gap:
-            return "the tip"
-        if (s.x[:, 2] - s.radius).min() > self.detach_gap:
-            return "the substrate"
-        return None
+        n = len(s.x)
+        gap = self.detach_gap
+        pairs = cKDTree(s.x).query_pairs(2.0 * float(s.radius.max()) + gap, output_type="ndarray")
+        if len(pairs):
+            d = np.linalg.norm(s.x[pairs[:, 0]] - s.x[pairs[:, 1]], axis=1)
+            pairs = pairs[d - s.radius[pairs[:, 0]] - s.radius[pairs[:, 1]] < gap]
+        tip, substrate = n, n + 1
+        on_tip = np.nonzero(self.tip_gaps(sim) < gap)[0]
+        on_substrate = np.nonzero(s.x[:, 2] - s.radius < gap)[0]
+        rows = np.concatenate((pairs[:, 0], on_tip, on_substrate))
+        cols = np.concatenate((pairs[:, 1], np.full(len(on_tip), tip), np.full(len(on_substrate), substrate)))
+        graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n + 2, n + 2))
+        _, label = connected_components(graph, directed=False)
+        return bool(label[tip] != label[substrate])
 
     def should_stop(self, sim):
-        # Once the retracting tip has left the aggregate behind, or carries all of it off the substrate, the
-        # rest of t_tot records only the cantilever settling (and the weight of what hangs on the tip): stop
-        # after it has settled.
+        # Once the retracting tip has let go, or carries off a piece that touches nothing else, the rest of
+        # t_tot records only the cantilever settling (and the weight of what hangs on the tip): stop after it
+        # has settled.
         if self.detach_gap is None or sim.time <= self.t_reversal:
             return None
-        what = self.detached_from(sim)
-        if what is None:
+        if not self.load_path_broken(sim):
             self.detached_at = None
             return None
         if self.detached_at is None:
             self.detached_at = sim.time
         if sim.time - self.detached_at >= self.settle_time:
-            return (f"detached from {what}: every primary farther than afm.detach_gap = {self.detach_gap:.3g} m "
-                    f"from it since t = {self.detached_at:.4e} s, cantilever settled")
+            return (f"detached: no chain of primaries within afm.detach_gap = {self.detach_gap:.3g} m of each other "
+                    f"joins the tip to the substrate since t = {self.detached_at:.4e} s, cantilever settled")
         return None
 
     detached_at = None
