@@ -164,7 +164,7 @@ def test_afm_study_smoke(tmp_path):
     assert out.exit_code == 0, out.output
     tables = (sweepdir / "afm_tables.md").read_text()
     for text in ("Table 1: forces (nN)", "| paper: bare | ~100 | 0.74 / 0.38 | 0.28 / 0.64 | 0.25 / 0.72 |",
-                 "sootdem: neck.frac_necks=0.98", "sootdem: neck.frac_necks=0.5", "### Peaks per curve",
+                 "sootdem: neck.frac_necks=0.98", "sootdem: neck.frac_necks=0.9", "### Peaks per curve",
                  "| paper: bare | ~100 | - | - | - | 3-6 |"):
         assert text in tables, text
     rows = list(csv.DictReader(open(sweepdir / "afm_statistics.csv")))
