@@ -103,7 +103,7 @@ def test_gaussian_noise_below_default_level_creates_no_peak(seed):
     z, f = synthetic_sawtooth([(0.2e-6, -1e-9)], dz=0.2e-6 / 5000, tail=0.1e-6, noise=1e-11, rng=seed)
     out = extract_features(z, f)
     assert out["n_peaks"] == 1
-    assert out["min_drop"] == default_min_drop(out["noise"], np.ptp(f), f.size)
+    assert out["min_drop"] == default_min_drop(out["noise"], max(-f.min(), 0.0), f.size)
 
 
 @settings(max_examples=25, deadline=None)

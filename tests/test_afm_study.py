@@ -160,8 +160,18 @@ def test_afm_study_smoke(tmp_path):
     sweepdir = _run_stage(study / "sweep.toml")
     assert len(list(sweepdir.glob("runs/*/force_displacement.csv"))) == 4
 
+    # collect re-derives the features from the curves: no drop reaches 1 N, so no curve has a peak ...
+    out = CliRunner().invoke(main, ["collect", str(sweepdir), "--min-drop", "1", "--no-plots"])
+    assert out.exit_code == 0, out.output
+    rows = list(csv.DictReader(open(sweepdir / "afm_statistics.csv")))
+    assert [r["histogram"] for r in rows if r["feature"] == "n_peaks"] == ["0:2", "0:2"]
+    # ... and by default it uses each run deck's afm.min_drop, as the runs did.
     out = CliRunner().invoke(main, ["collect", str(sweepdir)])
     assert out.exit_code == 0, out.output
+    for summary in sweepdir.glob("runs/*/summary.json"):
+        stored = json.loads(summary.read_text())["results"]["afm"]["n_peaks"]
+        row = next(r for r in csv.DictReader(open(sweepdir / "collected.csv")) if r["run_id"] == summary.parent.name)
+        assert int(float(row["results.afm.n_peaks"])) == stored
     tables = (sweepdir / "afm_tables.md").read_text()
     for text in ("Table 1: forces (nN)", "| paper: bare | ~100 | 0.74 / 0.38 | 0.28 / 0.64 | 0.25 / 0.72 |",
                  "sootdem: neck.frac_necks=0.98", "sootdem: neck.frac_necks=0.9", "### Peaks per curve",
@@ -177,3 +187,17 @@ def test_afm_study_smoke(tmp_path):
     assert out.exit_code == 0, out.output
     png = sweepdir / "plots" / "afm_example_curves.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_peak_floor_follows_the_tension_not_the_indentation():
+    """A retraction that starts under 200 nN of compression (the filtered indentation of a simulated curve)
+    with tension peaks of 0.1-0.2 nN: the default floor is set by the tension, so the peaks are found
+    (1e-3 of the whole range would be 0.2 nN, as large as the peaks)."""
+    from sootdem_cli.analysis.afm_features import extract_features, synthetic_sawtooth
+
+    peaks = [(40e-9, -0.2e-9), (70e-9, -0.15e-9), (90e-9, -0.1e-9)]
+    z, f = synthetic_sawtooth(peaks, 2e-3, compression=40e-6, dz=1e-9)
+    assert f.max() > 150e-9
+    out = extract_features(z, f)
+    assert out["n_peaks"] == 3
+    assert out["min_drop"] < 1e-3 * 0.2e-9 + 1e-15

@@ -42,7 +42,8 @@ def estimate_noise(force) -> float:
 def default_min_drop(noise: float, force_range: float, n_samples: int) -> float:
     """Smallest drop (N) that counts as a peak by default.
 
-    max(f(n) noise, 1e-3 force_range) with f(n) = max(5, 2 sqrt(2 ln n) + 1). The factor grows with the
+    max(f(n) noise, 1e-3 force_range) with f(n) = max(5, 2 sqrt(2 ln n) + 1); extract_features passes the
+    largest tension of the retraction as ``force_range``. The factor grows with the
     number of samples n because the range of n Gaussian samples grows as 2 sqrt(2 ln n) sigma: with a fixed
     5 sigma, pure Gaussian noise has a prominence >= 5 sigma about 4 times per 1000 samples (measured),
     whereas f(n) keeps the chance of a false peak per curve below about 1 % up to 1e5 samples.
@@ -92,7 +93,7 @@ def extract_features(z, force, *, noise: float | None = None, min_drop: float | 
         Noise standard deviation; default :func:`estimate_noise` of the retraction part.
     min_drop : float, N, optional
         Smallest drop that makes a peak; default :func:`default_min_drop` (at least 5 x noise, and
-        1e-3 x the force range of the retraction).
+        1e-3 x the largest tension of the retraction).
 
     Definitions
     -----------
@@ -139,9 +140,12 @@ def extract_features(z, force, *, noise: float | None = None, min_drop: float | 
     if noise is None:
         noise = estimate_noise(fr)
     noise = float(noise)
-    force_range = float(np.ptp(fr)) if fr.size else 0.0
+    # The floor is relative to the tension the peaks live in, not to the whole range: a simulated
+    # retraction starts under the indentation's compression (measured: 145-230 nN through the cantilever
+    # filter, against tension peaks of 0.1-0.25 nN), which would put the floor at the peaks' own size.
+    tension = float(max(-fr.min(), 0.0)) if fr.size else 0.0
     if min_drop is None:
-        min_drop = default_min_drop(noise, force_range, fr.size)
+        min_drop = default_min_drop(noise, tension, fr.size)
     min_drop = float(min_drop)
     has_tension = bool(np.any(fr < 0.0))
     seg_area = _segment_tension_area(zr, fr) if fr.size > 1 else np.empty(0)

@@ -369,6 +369,8 @@ _DEFORM = _table("deform", "pull two primaries apart with a constant force", [
 
 _AFM = _table("afm", "AFM indentation and retraction (tip motion keys are in [tip])", [
     _int("afm", "target", None, "primary under the tip (default: a random unhindered one)", GE0),
+    _real("afm", "min_drop", "N", None, "smallest force drop of the filtered curve that counts as a sawtooth "
+          "peak (default: the noise rule of analysis/afm_features.py)", GT0),
     _real("afm", "detach_gap", "m", None, "stop the run once, after the reversal, no chain of primaries whose "
           "surfaces are within this of each other joins the tip to the substrate (the tip let go, or carries "
           "off a piece that touches nothing else) and the cantilever has settled (10 / omega_trans later); "

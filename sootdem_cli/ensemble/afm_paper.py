@@ -127,10 +127,10 @@ def _curve(outdir: Path):
         return None
     with open(path) as fh:
         names = fh.readline().strip().split(",")
-    if "displacement_m" not in names or "force_N" not in names:
+    if "tip_z_m" not in names or "force_N" not in names:
         return None
     data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2,
-                      usecols=(names.index("displacement_m"), names.index("force_N")))
+                      usecols=(names.index("tip_z_m"), names.index("force_N")))
     return data[:, 0], data[:, 1]
 
 
@@ -167,10 +167,13 @@ def plot_example_curves(path: Path, examples: list[tuple[str, object]]) -> bool:
     nrow = math.ceil(len(panels) / ncol)
     fig = Figure(figsize=(4.2 * ncol, 3.2 * nrow), layout="constrained")
     axes = np.atleast_1d(fig.subplots(nrow, ncol, squeeze=False)).ravel()
-    for ax, (label, run, (d, f)) in zip(axes, panels):
+    for ax, (label, run, (z, f)) in zip(axes, panels):
         results = (run.summary or {}).get("results") or {}
         peaks = results.get("peaks") or []
-        retract = int((results.get("afm") or {}).get("retraction_index") or 0)
+        afm = results.get("afm") or {}
+        retract = int(afm.get("retraction_index") or 0)
+        zero = afm.get("zero_z")
+        d = z - (zero if zero is not None else z[retract])
         d, f = d[retract:], f[retract:]
         ax.plot(d * 1e9, f * 1e9, color="C0", lw=1.0)
         ax.axhline(0.0, color="0.5", lw=0.6)
@@ -194,3 +197,43 @@ def plot_example_curves(path: Path, examples: list[tuple[str, object]]) -> bool:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110)
     return True
+
+
+def reanalyse(runs, min_drop: float | None = None) -> int:
+    """Re-derive the sawtooth features of every finished afm run from its force_displacement.csv, in memory.
+
+    The curve, not the summary, is the measurement: features extracted at the end of a run used the analysis
+    of its day, so ``collect`` re-extracts them with the current one, at ``min_drop`` (N) when given, else at
+    the run deck's afm.min_drop, else by the default noise rule. The summary on disk is left as it is.
+    Returns how many runs were re-analysed.
+    """
+    import tomllib
+
+    from sootdem_cli.analysis.afm_features import extract_features
+
+    done = 0
+    for run in runs:
+        results = (run.summary or {}).get("results")
+        path = run.outdir / "force_displacement.csv"
+        if run.status != "ok" or not isinstance(results, dict) or "afm" not in results or not path.is_file():
+            continue
+        with open(path) as fh:
+            names = fh.readline().strip().split(",")
+        if "tip_z_m" not in names or "force_N" not in names:
+            continue
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2,
+                          usecols=(names.index("tip_z_m"), names.index("force_N")))
+        if data.shape[0] < 3:
+            continue
+        threshold = min_drop
+        if threshold is None and (run.outdir / "deck.toml").is_file():
+            deck = tomllib.loads((run.outdir / "deck.toml").read_text(encoding="utf-8"))
+            threshold = (deck.get("afm") or {}).get("min_drop")
+        features = extract_features(data[:, 0], data[:, 1], min_drop=threshold)
+        zero = features["zero_z"]
+        for peak in features["peaks"]:
+            peak["displacement"] = peak["z"] - zero
+        results["peaks"] = features.pop("peaks")
+        results["afm"] = features
+        done += 1
+    return done

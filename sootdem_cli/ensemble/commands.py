@@ -134,8 +134,11 @@ def sweep_cmd(sweep_path: Path, outdir: Path | None, jobs: int | None, scheduler
 @click.argument("sweepdir", metavar="SWEEPDIR", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print the result (counts, files, statistics) as JSON.")
 @click.option("--no-plots", is_flag=True, help="Write the tables only, no PNG files.")
+@click.option("--min-drop", type=click.FloatRange(min=0.0, min_open=True), metavar="N",
+              help="AFM runs: re-derive the sawtooth features from the force curves counting only force drops "
+                   "of at least N newtons (default: each run deck's afm.min_drop, else the noise rule).")
 @_handle_errors
-def collect_cmd(sweepdir: Path, as_json: bool, no_plots: bool) -> None:
+def collect_cmd(sweepdir: Path, as_json: bool, no_plots: bool, min_drop: float | None) -> None:
     """Gather every run of a sweep folder into one table, with the papers' statistics.
 
     \b
@@ -159,7 +162,7 @@ def collect_cmd(sweepdir: Path, as_json: bool, no_plots: bool) -> None:
     """
     from sootdem_cli.ensemble.collect import collect
 
-    result = collect(sweepdir, plots=not no_plots)
+    result = collect(sweepdir, plots=not no_plots, min_drop=min_drop)
     if as_json:
         click.echo(json.dumps(result.to_json(), indent=1))
         return

@@ -124,7 +124,7 @@ class AfmRun(ModeRun):
         s = sim.state
         rec = sim.force_record()
         t, z, f_raw, f = rec[:, 0], rec[:, 1], rec[:, 2], rec[:, 3]
-        features = extract_features(z, f) if len(z) > 3 else {"n_peaks": 0}
+        features = extract_features(z, f, min_drop=self.deck.get("afm", "min_drop")) if len(z) > 3 else {"n_peaks": 0}
         zero_z = features.get("zero_z")
         disp = z - (zero_z if zero_z is not None else z.min() if len(z) else 0.0)
         lines = ["displacement_m,force_N,tip_z_m,time_s,force_raw_N"]
