@@ -165,7 +165,12 @@ def test_afm_study_smoke(tmp_path):
     assert out.exit_code == 0, out.output
     rows = list(csv.DictReader(open(sweepdir / "afm_statistics.csv")))
     assert [r["histogram"] for r in rows if r["feature"] == "n_peaks"] == ["0:2", "0:2"]
-    # ... and by default it uses each run deck's afm.min_drop, as the runs did.
+    # ... which the folder remembers (plot reads it too) ...
+    out = CliRunner().invoke(main, ["collect", str(sweepdir), "--no-plots"])
+    rows = list(csv.DictReader(open(sweepdir / "afm_statistics.csv")))
+    assert [r["histogram"] for r in rows if r["feature"] == "n_peaks"] == ["0:2", "0:2"]
+    # ... until it is forgotten; then collect uses each run deck's afm.min_drop, as the runs did.
+    (sweepdir / "afm_analysis.json").unlink()
     out = CliRunner().invoke(main, ["collect", str(sweepdir)])
     assert out.exit_code == 0, out.output
     for summary in sweepdir.glob("runs/*/summary.json"):

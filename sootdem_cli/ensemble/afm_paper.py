@@ -237,3 +237,24 @@ def reanalyse(runs, min_drop: float | None = None) -> int:
         results["afm"] = features
         done += 1
     return done
+
+
+ANALYSIS_FILE = "afm_analysis.json"
+
+
+def sweep_min_drop(folder: Path, min_drop: float | None) -> float | None:
+    """The peak threshold of a sweep folder's AFM analysis: ``min_drop`` when given (and then remembered in
+    SWEEPDIR/afm_analysis.json, so that a later `sootdem collect` or `sootdem plot` of the folder analyses
+    the curves the same way), else the remembered one, else None (each run deck's afm.min_drop)."""
+    import json
+
+    from sootdem_cli.io.atomic import atomic_write_text
+
+    path = Path(folder) / ANALYSIS_FILE
+    if min_drop is not None:
+        atomic_write_text(path, json.dumps({"min_drop_N": float(min_drop)}) + "\n")
+        return float(min_drop)
+    if path.is_file():
+        value = json.loads(path.read_text()).get("min_drop_N")
+        return float(value) if value is not None else None
+    return None

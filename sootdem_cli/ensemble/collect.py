@@ -505,15 +505,17 @@ def collect(sweepdir: str | os.PathLike, *, plots: bool = True, min_drop: float 
     """Gather a sweep folder's runs into collected.csv/.h5 and, by what the runs hold, the statistics.
 
     AFM runs' features are re-derived from their force curves (ensemble/afm_paper.reanalyse), at
-    ``min_drop`` (N) when given, else at each run deck's afm.min_drop."""
-    from sootdem_cli.ensemble.afm_paper import reanalyse
+    ``min_drop`` (N) when given (remembered in the folder for later calls), else at the folder's remembered
+    one, else at each run deck's afm.min_drop."""
+    from sootdem_cli.ensemble.afm_paper import reanalyse, sweep_min_drop
 
     folder = Path(os.path.abspath(sweepdir))
     manifest = read_manifest(folder)
     keys = list(manifest.get("keys") or [])
     group_keys = [k for k in (manifest.get("group_keys") or keys) if k not in (SEED_KEY, AGGREGATE_KEY)]
     runs = _read_runs(folder, manifest)
-    reanalyse(runs, min_drop)
+    if any(((r.summary or {}).get("results") or {}).get("afm") is not None for r in runs):
+        reanalyse(runs, sweep_min_drop(folder, min_drop))
     rows, columns = _table(runs, keys)
     _write_csv(folder / "collected.csv", rows, columns)
     _write_h5(folder / "collected.h5", rows, columns, manifest)

@@ -136,7 +136,9 @@ def sweep_cmd(sweep_path: Path, outdir: Path | None, jobs: int | None, scheduler
 @click.option("--no-plots", is_flag=True, help="Write the tables only, no PNG files.")
 @click.option("--min-drop", type=click.FloatRange(min=0.0, min_open=True), metavar="N",
               help="AFM runs: re-derive the sawtooth features from the force curves counting only force drops "
-                   "of at least N newtons (default: each run deck's afm.min_drop, else the noise rule).")
+                   "of at least N newtons, and remember N in SWEEPDIR/afm_analysis.json for later collect and "
+                   "plot calls (default: the remembered N, else each run deck's afm.min_drop, else the noise "
+                   "rule).")
 @_handle_errors
 def collect_cmd(sweepdir: Path, as_json: bool, no_plots: bool, min_drop: float | None) -> None:
     """Gather every run of a sweep folder into one table, with the papers' statistics.
