@@ -134,8 +134,13 @@ def sweep_cmd(sweep_path: Path, outdir: Path | None, jobs: int | None, scheduler
 @click.argument("sweepdir", metavar="SWEEPDIR", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print the result (counts, files, statistics) as JSON.")
 @click.option("--no-plots", is_flag=True, help="Write the tables only, no PNG files.")
+@click.option("--min-drop", type=click.FloatRange(min=0.0, min_open=True), metavar="N",
+              help="AFM runs: re-derive the sawtooth features from the force curves counting only force drops "
+                   "of at least N newtons, and remember N in SWEEPDIR/afm_analysis.json for later collect and "
+                   "plot calls (default: the remembered N, else each run deck's afm.min_drop, else the noise "
+                   "rule).")
 @_handle_errors
-def collect_cmd(sweepdir: Path, as_json: bool, no_plots: bool) -> None:
+def collect_cmd(sweepdir: Path, as_json: bool, no_plots: bool, min_drop: float | None) -> None:
     """Gather every run of a sweep folder into one table, with the papers' statistics.
 
     \b
@@ -144,8 +149,9 @@ def collect_cmd(sweepdir: Path, as_json: bool, no_plots: bool) -> None:
       afm_statistics.csv, afm_tables.md afm runs: log-normal mode and sigma of F_max, dF, dF_final,
                                         dx_initial, dx, dx_final, E_total, dE_initial, dE, dE_final per
                                         group (varied parameters other than seed and aggregate), in nN,
-                                        um and fJ as in the AFM paper's Tables 1-3
-      plots/afm_<feature>.png           histograms with the fitted log-normal densities
+                                        um and fJ, beside the AFM paper's Tables 1-3; peaks per curve
+      plots/afm_<feature>.png           histograms with the fitted log-normals over the experiment's
+      plots/afm_example_curves.png      example force curves with their detected peaks
       restructure_statistics.csv        restructure runs: final coordination number, convexity 3-D and
       plots/restructure_vs_frac_necks.png  2-D, Rg against neck.frac_necks, mean and std over seeds
 
@@ -158,7 +164,7 @@ def collect_cmd(sweepdir: Path, as_json: bool, no_plots: bool) -> None:
     """
     from sootdem_cli.ensemble.collect import collect
 
-    result = collect(sweepdir, plots=not no_plots)
+    result = collect(sweepdir, plots=not no_plots, min_drop=min_drop)
     if as_json:
         click.echo(json.dumps(result.to_json(), indent=1))
         return
