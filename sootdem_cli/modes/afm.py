@@ -7,6 +7,7 @@ import numpy as np
 
 from sootdem_cli.analysis.afm_features import extract_features
 from sootdem_cli.engine import params as p
+from sootdem_cli.engine.kernels.facets import closest_point_body
 from sootdem_cli.errors import DeckError
 from sootdem_cli.io.atomic import atomic_write_text
 from sootdem_cli.modes.common import deck_tables, load_aggregate, setup_necks
@@ -51,7 +52,64 @@ class AfmRun(ModeRun):
                            record_capacity=self.n_steps // self.record_period + 2)
         scene.P[p.TIP_Z0] = apex[2]
         scene.IP[p.RECORD_PERIOD] = self.record_period
+        gap = deck.get("afm", "detach_gap")
+        self.detach_gap = float(gap) if gap is not None else None
+        self.t_reversal = float(deck.get("tip", "t_reversal"))
+        # The critically damped filter's step response misses by (1 + x) e^-x, x = omega t: 5e-4 at x = 10.
+        self.settle_time = 10.0 / float(deck.get("tip", "omega_trans"))
         return scene
+
+    def check_every(self):
+        return max(self.dump_period // 10, 1) if self.detach_gap is not None else 0
+
+    def tip_gaps(self, sim) -> np.ndarray:
+        """Surface gap of every primary to the tip body (negative: touching)."""
+        s = sim.state
+        return np.array([closest_point_body(s.x[i, 0], s.x[i, 1], s.x[i, 2], s.tip_tris, 0.0, 0.0,
+                                            s.tip_state[p.TS_OFFSET])[3] - s.radius[i] for i in range(len(s.x))])
+
+    def load_path_broken(self, sim) -> bool:
+        """Whether nothing connects the tip to the substrate any more: in the graph of primaries joined where
+        their surfaces are within detach_gap (of each other, of the tip, of the substrate), the tip and the
+        substrate lie in different components. The tip then holds nothing, or carries off a piece that
+        touches nothing else."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.csgraph import connected_components
+        from scipy.spatial import cKDTree
+
+        s = sim.state
+        n = len(s.x)
+        gap = self.detach_gap
+        pairs = cKDTree(s.x).query_pairs(2.0 * float(s.radius.max()) + gap, output_type="ndarray")
+        if len(pairs):
+            d = np.linalg.norm(s.x[pairs[:, 0]] - s.x[pairs[:, 1]], axis=1)
+            pairs = pairs[d - s.radius[pairs[:, 0]] - s.radius[pairs[:, 1]] < gap]
+        tip, substrate = n, n + 1
+        on_tip = np.nonzero(self.tip_gaps(sim) < gap)[0]
+        on_substrate = np.nonzero(s.x[:, 2] - s.radius < gap)[0]
+        rows = np.concatenate((pairs[:, 0], on_tip, on_substrate))
+        cols = np.concatenate((pairs[:, 1], np.full(len(on_tip), tip), np.full(len(on_substrate), substrate)))
+        graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n + 2, n + 2))
+        _, label = connected_components(graph, directed=False)
+        return bool(label[tip] != label[substrate])
+
+    def should_stop(self, sim):
+        # Once the retracting tip has let go, or carries off a piece that touches nothing else, the rest of
+        # t_tot records only the cantilever settling (and the weight of what hangs on the tip): stop after it
+        # has settled.
+        if self.detach_gap is None or sim.time <= self.t_reversal:
+            return None
+        if not self.load_path_broken(sim):
+            self.detached_at = None
+            return None
+        if self.detached_at is None:
+            self.detached_at = sim.time
+        if sim.time - self.detached_at >= self.settle_time:
+            return (f"detached: no chain of primaries within afm.detach_gap = {self.detach_gap:.3g} m of each other "
+                    f"joins the tip to the substrate since t = {self.detached_at:.4e} s, cantilever settled")
+        return None
+
+    detached_at = None
 
     def meshes(self, sim):
         s = sim.state
@@ -66,7 +124,7 @@ class AfmRun(ModeRun):
         s = sim.state
         rec = sim.force_record()
         t, z, f_raw, f = rec[:, 0], rec[:, 1], rec[:, 2], rec[:, 3]
-        features = extract_features(z, f) if len(z) > 3 else {"n_peaks": 0}
+        features = extract_features(z, f, min_drop=self.deck.get("afm", "min_drop")) if len(z) > 3 else {"n_peaks": 0}
         zero_z = features.get("zero_z")
         disp = z - (zero_z if zero_z is not None else z.min() if len(z) else 0.0)
         lines = ["displacement_m,force_N,tip_z_m,time_s,force_raw_N"]
@@ -96,10 +154,11 @@ class AfmRun(ModeRun):
     curve_n = 0
 
     def extra_state(self):
-        return {"curve_n": self.curve_n}
+        return {"curve_n": self.curve_n, "detached_at": self.detached_at}
 
     def restore_extra_state(self, state):
         self.curve_n = int(state["curve_n"])
+        self.detached_at = state.get("detached_at")
 
 
 def run(deck, outdir, quiet=False, argv=None, resume=False):
