@@ -63,7 +63,9 @@ def test_every_default_satisfies_its_own_type_range_and_choices():
             assert p.range.contains(p.default), p.key
         if p.choices is not None:
             assert p.default in p.choices, p.key
-    assert schema.param("neck", "energy_convention").default == "true"
+    # Its default follows model.physics (the loader fills "true" for the corrected physics).
+    assert schema.param("neck", "energy_convention").default is None
+    assert schema.energy_convention({"neck": {}}) == "true"
     assert schema.param("neck", "energy_convention").choices == ("true", "reference")
 
 

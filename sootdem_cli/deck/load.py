@@ -435,6 +435,11 @@ class _Validator:
                 if p.default is not None:
                     values[p.name] = p.default
                     self.origins[(tname, p.name)] = (DEFAULT, None)
+        # The [model] switches, and the neck energy convention, follow model.physics unless given.
+        for name in schema.MODEL_SWITCHES:
+            self.derive(tables, "model", name, schema.model_behaviour(tables, name))
+        if "neck" in tables:
+            self.derive(tables, "neck", "energy_convention", schema.energy_convention(tables))
 
     @staticmethod
     def _required_fix(p: Param, variant: str | None) -> str:

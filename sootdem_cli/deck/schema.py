@@ -291,8 +291,9 @@ _NECK = _table("neck", "necks (solid bonds) between primaries: springs, placemen
     *[_real("neck", f"psi_{m}", "J", None,
             f"break a neck when the energy of its {_MOTION[m]} spring (see energy_convention) exceeds this",
             GE0) for m in "ntro"],
-    _str("neck", "energy_convention", "true", "energy compared with psi_* and strengths: the true elastic "
-         "energy k xi^2 / 2, or the reference's k xi^2 (converted XML decks)", ("true", "reference")),
+    _str("neck", "energy_convention", None, "energy compared with psi_* and strengths: the true elastic "
+         "energy k xi^2 / 2, or the reference's k xi^2 (converted XML decks; §6.3); default \"reference\" "
+         "under model.physics = \"reference\", else \"true\"", ("true", "reference")),
 ], effect=True, modes=_ALL_BUT_GENERATE)
 
 _VDW = _table("vdw", "Hamaker sphere-sphere van der Waals attraction", [
@@ -388,6 +389,23 @@ MODEL_SWITCHES: dict[str, str] = {
     "torsion": "torsion springs of contacts, necks and facets: kept on the contact normal (corrected), or "
                "projected onto the tangent plane and rescaled every step, so that they bend the contact and "
                "only grow (reference, model.md §3.4 Q1)",
+    "coulomb_limit": "Coulomb limit of contacts and facets: mu max(f_n, 0) (corrected), or mu f_n, so that a "
+                     "negative normal load reverses friction (reference, §3.4 Q2)",
+    "rolling_arm": "rolling torque arm: r' = r - delta/2 as for the rolling velocity (corrected), or the "
+                   "radius r (reference, §17 item 3)",
+    "spring_order": "tangential, rolling and torsional springs advance by v dt before the force is evaluated "
+                    "(corrected), or after it, so the force lags one step (reference, §3.2 step 7)",
+    "triangle_test": "closest point on a substrate or tip facet: Ericson's region test (corrected), or the "
+                     "area-sum inside test without tolerance that sends ~17 % of interior points to an edge "
+                     "(reference, §8.1)",
+    "facet_vdw": "van der Waals (and wet-substrate coating) force of the substrate and tip: one per body from "
+                 "its closest point (corrected), or one per facet, so two from the substrate and three near "
+                 "the tip's apex (reference, §8.2); contacts stay one per body",
+    "first_step": "start of the integration: one force evaluation that advances no spring (corrected), or "
+                  "the leapfrog's start, two extra evaluations at x_0 that each advance the springs and "
+                  "shift the velocity by -a_0 dt/2 (reference, §10)",
+    "neck_reach": "necks act at any distance (corrected), or only while the centre distance is below "
+                  "run.r_verlet, beyond which the reference's neighbour list drops them (reference, §11)",
 }
 
 _MODEL = _table("model", "which physics: sootdem's corrected model, or the published code's behaviour", [
@@ -404,6 +422,14 @@ def model_behaviour(tables: dict, switch: str) -> str:
     value = model.get(switch)
     if value is None:
         value = model.get("physics") or "corrected"
+    return value
+
+
+def energy_convention(tables: dict) -> str:
+    """neck.energy_convention, else "reference" under model.physics = "reference", else "true"."""
+    value = (tables.get("neck") or {}).get("energy_convention")
+    if value is None:
+        value = "reference" if (tables.get("model") or {}).get("physics") == "reference" else "true"
     return value
 
 

@@ -391,7 +391,38 @@ def convert(path: str | os.PathLike, out: str | os.PathLike | None = None,
     head = [f"# Converted by sootdem {__version__} from {path.name} (simulation type \"{deck.sim_type}\").",
             "# Paths are relative to this file."]
     head += [f"# note: {n}" for n in deck.notes]
+    head += physics_comment(raw)
     return "\n".join(head) + "\n\n" + body, deck.notes
+
+
+def physics_comment(raw: dict) -> list[str]:
+    """Comment lines saying which physics a converted deck gets, and how to ask for the published one."""
+    model = raw.get("model") or {}
+    chosen = {name: schema.model_behaviour(raw, name) for name in schema.MODEL_SWITCHES}
+    published = [name for name, value in chosen.items() if value == "reference"]
+    lines = ["#"]
+    if len(published) == len(chosen):
+        lines.append('# Physics: the published code\'s behaviour (model.physics = "reference"): every difference of '
+                     "docs/differences.md is switched back.")
+    else:
+        lines += ["# Physics: sootdem's corrected model, which differs from the published C++ code where that code "
+                  "has defects",
+                  "# (docs/differences.md): the torsion spring stays torsion, friction never pushes, one van der "
+                  "Waals force",
+                  "# per body instead of per facet, exact closest points on facets, springs advanced before "
+                  "their force, a start",
+                  "# that advances no spring, necks that act at any distance, rolling torque arm r'."]
+        if published:
+            lines.append("# Published behaviour asked for: " + ", ".join(f"model.{n}" for n in published) + ".")
+        lines += ["# To get the published code's behaviour (to compare with its runs or the papers' numbers), add",
+                  "#   [model]",
+                  '#   physics = "reference"',
+                  '# or one switch, e.g. torsion = "reference" (`sootdem params` lists them), or run with',
+                  "#   --set model.physics=reference"]
+    if "neck" in raw and model.get("physics") != "reference":
+        lines.append('# neck.energy_convention = "reference" keeps the published k xi^2 breaking thresholds '
+                     "(without the 1/2).")
+    return lines
 
 
 def convert_xml(path: str | os.PathLike, out: str | os.PathLike | None = None, overrides=()) -> str:

@@ -13,7 +13,7 @@ from numba import njit
 
 from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.engine import params as p
-from sootdem_cli.engine.kernels.facets import closest_point_body, surface_hamaker_energy
+from sootdem_cli.engine.kernels.facets import closest_point_body, closest_point_facet, surface_hamaker_energy
 from sootdem_cli.engine.kernels.pair import _coating_antiderivative, coating_energy, hamaker_energy
 from sootdem_cli.engine.kernels.shear import mode_energy, spring_energy
 from sootdem_cli.engine.neighbors import BONDED
@@ -25,23 +25,30 @@ STORED_NAMES = ("kinetic_translational", "kinetic_rotational", "contact_elastic"
 
 
 @njit(**KERNEL)
-def _body_energy(x, radius, tris, oz, hist, P, base, A, h0, use_vdw, fmax, dc, rate, use_coat):
+def _body_energy(x, radius, tris, oz, hist, P, base, A, h0, use_vdw, fmax, dc, rate, use_coat, flags):
     elastic = 0.0
     vdw = 0.0
     coat = 0.0
+    area_test = (flags & p.REF_TRIANGLE) != 0
+    # The reference's per-facet soft forces have per-facet potentials (model.facet_vdw).
+    n_soft = tris.shape[0] if (flags & p.REF_FACET_VDW) != 0 else 0
     for i in range(x.shape[0]):
-        _, _, _, dist = closest_point_body(x[i, 0], x[i, 1], x[i, 2], tris, 0.0, 0.0, oz)
+        _, _, _, dist = closest_point_body(x[i, 0], x[i, 1], x[i, 2], tris, 0.0, 0.0, oz, area_test)
         r = radius[i]
         delta = r - dist
         if delta > 0.0:
             elastic += 0.5 * P[base + p.K_N] * delta * delta
             elastic += spring_energy(hist, i, P[base + p.K_T], P[base + p.K_R], P[base + p.K_O])
-        if use_vdw:
-            vdw += surface_hamaker_energy(dist - r, r, A, h0)
-        if use_coat:
-            # The substrate's coating force has no cutoff: its potential is taken to vanish far away.
-            far = 0.5 * fmax * (dc + math.log(2.0) / rate)
-            coat += -(far - _coating_antiderivative(dist, fmax, dc, rate))
+        for t in range(max(n_soft, 1)):
+            if n_soft > 0:
+                cx_, cy_, cz_ = closest_point_facet(x[i, 0], x[i, 1], x[i, 2], tris, t, 0.0, 0.0, oz, area_test)
+                dist = math.sqrt((x[i, 0] - cx_) ** 2 + (x[i, 1] - cy_) ** 2 + (x[i, 2] - cz_) ** 2)
+            if use_vdw:
+                vdw += surface_hamaker_energy(dist - r, r, A, h0)
+            if use_coat:
+                # The substrate's coating force has no cutoff: its potential is taken to vanish far away.
+                far = 0.5 * fmax * (dc + math.log(2.0) / rate)
+                coat += -(far - _coating_antiderivative(dist, fmax, dc, rate))
     return elastic, vdw, coat
 
 
@@ -90,13 +97,13 @@ def stored_energies(x, v, w, radius, mass, inertia, row_start, nbr, hist, pstate
     if (flags & p.EFF_SUBSTRATE) != 0:
         e, u, c = _body_energy(x, radius, sub_tris, 0.0, body_hist[0], P, p.SUBSTRATE, P[p.SUB_A], P[p.SUB_H0],
                                (flags & p.SUBSTRATE_VDW) != 0, P[p.SCOAT_FMAX], P[p.SCOAT_CUT], P[p.SCOAT_RATE],
-                               (flags & p.EFF_SURF_COAT) != 0)
+                               (flags & p.EFF_SURF_COAT) != 0, flags)
         out[E_SUB] = e
         out[E_SUB_VDW] = u
         out[E_SUB_COAT] = c
     if (flags & p.EFF_TIP) != 0:
         e, u, _ = _body_energy(x, radius, tip_tris, tip_state[p.TS_OFFSET], body_hist[1], P, p.TIP, P[p.TIP_A],
-                               P[p.TIP_H0], (flags & p.TIP_VDW) != 0, 0.0, 0.0, 1.0, False)
+                               P[p.TIP_H0], (flags & p.TIP_VDW) != 0, 0.0, 0.0, 1.0, False, flags)
         out[E_TIP] = e
         out[E_TIP_VDW] = u
     return out

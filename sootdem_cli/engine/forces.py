@@ -15,7 +15,8 @@ from numba import njit, prange
 
 from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.engine import params as p
-from sootdem_cli.engine.kernels.facets import (closest_point_body, spring_surface, surface_hamaker_force)
+from sootdem_cli.engine.kernels.facets import (closest_point_body, closest_point_facet, spring_surface,
+                                               surface_hamaker_force)
 from sootdem_cli.engine.kernels.pair import add_pair_force, coating_force, hamaker_force, spring_pair, unit_normal
 from sootdem_cli.engine.kernels.shear import release_springs
 from sootdem_cli.engine.neighbors import BONDED, NEAR, TOUCHING
@@ -127,7 +128,9 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
 @njit(**KERNEL)
 def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P, flags, dt, f_out, tq_out, acc,
                cnt):
-    """Bonded necks, evaluated whatever the distance of the pair (a neck never leaves a list)."""
+    """Bonded necks, evaluated whatever the distance of the pair (a neck never leaves a list), or, as in the
+    reference, only while the pair is closer than run.r_verlet (p.REF_NECK_REACH, model.md §11)."""
+    reach = P[p.NECK_REACH] if (flags & p.REF_NECK_REACH) != 0 else np.inf
     damp = 0.0
     n_eval = 0
     for k in range(k0, k1):
@@ -139,6 +142,8 @@ def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, 
         dy = x[i, 1] - x[j, 1]
         dz = x[i, 2] - x[j, 2]
         d = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if d >= reach:
+            continue
         nx, ny, nz = unit_normal(dx, dy, dz, d)
         dmp, _ = spring_pair(i, j, nx, ny, nz, radius[i] + radius[j] - d, v, w, vp, wp, radius, neck_hist, k, P,
                              p.BOND, True, flags, dt, f_out, tq_out)
@@ -177,6 +182,8 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
     contact_fz = 0.0
     soft_fz = 0.0
     n_eval = 0
+    area_test = (flags & p.REF_TRIANGLE) != 0
+    per_facet = (flags & p.REF_FACET_VDW) != 0 and (use_vdw or use_coat)
     for i in range(lo, hi):
         if skip_far and (touch[i] & BODY_TOUCHING) == 0:
             ex = max(lo0 - x[i, 0], 0.0, x[i, 0] - hi0)
@@ -184,7 +191,7 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
             ez = max(lo2 - x[i, 2], 0.0, x[i, 2] - hi2)
             if ex * ex + ey * ey + ez * ez >= radius[i] * radius[i]:
                 continue
-        qx, qy, qz, dist = closest_point_body(x[i, 0], x[i, 1], x[i, 2], tris, 0.0, 0.0, oz)
+        qx, qy, qz, dist = closest_point_body(x[i, 0], x[i, 1], x[i, 2], tris, 0.0, 0.0, oz, area_test)
         r = radius[i]
         nx, ny, nz = unit_normal(x[i, 0] - qx, x[i, 1] - qy, x[i, 2] - qz, dist)
         fx = 0.0
@@ -203,21 +210,47 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
         elif touch[i] & BODY_TOUCHING:
             fric += release_springs(hist, i, P[base + p.K_T], P[base + p.K_R], P[base + p.K_O])
             touch[i] &= ~BODY_TOUCHING
-        fa = 0.0
-        if use_vdw:
-            fa += surface_hamaker_force(dist - r, r, A, h0)
-        if use_coat:
-            fa += coating_force(dist, coat_fmax, coat_cut, coat_rate)
         f[i, 0] += fx
         f[i, 1] += fy
         f[i, 2] += fz
-        fs[i, 0] -= fa * nx
-        fs[i, 1] -= fa * ny
-        fs[i, 2] -= fa * nz
         contact_fz += fz
-        soft_fz -= fa * nz
-        # A moving body does work on the system at the rate (force on the primaries) . (body velocity).
-        work += (fz - soft_weight * fa * nz) * vfz
+        if per_facet:
+            # The reference: every facet pulls on its own, from its own closest point (model.md §8.2).
+            gx = 0.0
+            gy = 0.0
+            gz = 0.0
+            for t in range(tris.shape[0]):
+                cx_, cy_, cz_ = closest_point_facet(x[i, 0], x[i, 1], x[i, 2], tris, t, 0.0, 0.0, oz, area_test)
+                ex = x[i, 0] - cx_
+                ey = x[i, 1] - cy_
+                ez = x[i, 2] - cz_
+                dist_t = math.sqrt(ex * ex + ey * ey + ez * ez)
+                mx, my, mz = unit_normal(ex, ey, ez, dist_t)
+                fa = 0.0
+                if use_vdw:
+                    fa += surface_hamaker_force(dist_t - r, r, A, h0)
+                if use_coat:
+                    fa += coating_force(dist_t, coat_fmax, coat_cut, coat_rate)
+                gx -= fa * mx
+                gy -= fa * my
+                gz -= fa * mz
+            fs[i, 0] += gx
+            fs[i, 1] += gy
+            fs[i, 2] += gz
+            soft_fz += gz
+            work += (fz + soft_weight * gz) * vfz
+        else:
+            fa = 0.0
+            if use_vdw:
+                fa += surface_hamaker_force(dist - r, r, A, h0)
+            if use_coat:
+                fa += coating_force(dist, coat_fmax, coat_cut, coat_rate)
+            fs[i, 0] -= fa * nx
+            fs[i, 1] -= fa * ny
+            fs[i, 2] -= fa * nz
+            soft_fz -= fa * nz
+            # A moving body does work on the system at the rate (force on the primaries) . (body velocity).
+            work += (fz - soft_weight * fa * nz) * vfz
         n_eval += 1
     acc[A_DAMP] += damp
     acc[A_FRIC] += fric

@@ -59,6 +59,7 @@ TABLE_N = 89
 TABLE_S0 = 90
 TABLE_S1 = 91
 TABLE_INV_DS = 92
+NECK_REACH = 93      # run.r_verlet: how far the reference's necks act (REF_NECK_REACH)
 N_P = 96
 
 # Integer settings.
@@ -94,6 +95,13 @@ SOFT_TABLE = 1 << 15
 # Behaviour bits of IP[FLAGS]: each brings back one behaviour of the published code ([model], docs/differences.md).
 # Kernels test them at run time, so both behaviours share one compiled engine.
 REF_TORSION = 1 << 16        # torsion spring projected onto the tangent plane and rescaled (model.md §3.4 Q1)
+REF_COULOMB = 1 << 17        # Coulomb limit from the unclamped normal force (§3.4 Q2)
+REF_ROLLING_ARM = 1 << 18    # rolling torque arm r instead of the contact arm r' (§3.2 step 8, §17 item 3)
+REF_SPRING_ORDER = 1 << 19   # shear force from the spring before this step's increment (§3.2 step 7.7)
+REF_TRIANGLE = 1 << 20       # closest point on a facet by the area-sum inside test, no tolerance (§8.1)
+REF_FACET_VDW = 1 << 21      # one van der Waals (and coating) force per facet of a body (§8.2)
+REF_FIRST_STEP = 1 << 22     # the leapfrog's start: springs advanced by two extra evaluations (§10)
+REF_NECK_REACH = 1 << 23     # a neck acts only while its centre distance is below run.r_verlet (§11)
 
 EFFECT_NAMES = {
     EFF_CONTACT: "contact", EFF_NECK: "necks", EFF_VDW: "van der Waals", EFF_COAT_PAIR: "coating (pair)",

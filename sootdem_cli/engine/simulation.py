@@ -40,8 +40,11 @@ class Simulation:
         self.step = 0
         self.wall_time = 0.0
         self._rebuild()
-        # The first evaluation gives a_0 and must not advance any spring (it is not a step).
-        self._evaluate(0.0)
+        if scene.IP[p.FLAGS] & p.REF_FIRST_STEP:
+            self._reference_start()
+        else:
+            # The first evaluation gives a_0 and must not advance any spring (it is not a step).
+            self._evaluate(0.0)
 
     @property
     def time(self) -> float:
@@ -57,13 +60,27 @@ class Simulation:
             s.x, s.radius, s.x_ref, s.row_start, s.nbr, s.hist, s.pstate, s.neck_ij, s.neck_alive, s.P, s.IP,
             self.threads)
 
-    def _evaluate(self, dt_springs: float):
+    def _reference_start(self):
+        """The published leapfrog's first call (model.md §10, model.first_step = "reference"): a_0 from
+        (x_0, v_0), v_-1/2 = v_0 - a_0 dt/2, and a_0' again from (x_0, v_-1/2); each evaluation advances the
+        springs by a full dt, so with the first step's own they move three times. The stored velocity is set
+        so that the first half-kick lands on the reference's v_1/2 = v_-1/2 + a_0' dt."""
+        s = self.state
+        dt = self.scene.dt
+        self._evaluate(dt, weight=0.0)
+        s.v -= 0.5 * dt * s.f * s.inv_mass[:, None]
+        s.w -= 0.5 * dt * s.tq * s.inv_inertia[:, None]
+        self._evaluate(dt)
+        s.v += 0.5 * dt * s.f * s.inv_mass[:, None]
+        s.w += 0.5 * dt * s.tq * s.inv_inertia[:, None]
+
+    def _evaluate(self, dt_springs: float, weight: float = 0.5):
         s = self.state
         evaluate_forces(self.use_parallel, s.x, s.v, s.w, s.v, s.w, s.radius, s.row_start, s.nbr, s.hist, s.pstate,
                         s.neck_ij, s.neck_hist, s.neck_alive, s.sub_tris, s.tip_tris, s.body_hist, s.body_touch,
                         s.tip_state, s.P, s.IP, self.time, dt_springs, soft_weight_at(self.step, s.IP[p.SOFT_INTERVAL]),
                         s.f, s.fs, s.tq, (s.fbuf, s.tqbuf, s.fsbuf, s.chunk_rows, s.neck_chunks),
-                        (s.acc, s.cnt, s.ledger, s.counters), 0.5)
+                        (s.acc, s.cnt, s.ledger, s.counters), weight)
 
     def run(self, n_steps: int) -> int:
         """Advance ``n_steps`` steps (fewer if the AFM record is full). Raises RunError on a non-finite state."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sootdem_cli.deck.schema import TABLES, model_behaviour
+from sootdem_cli.deck.schema import TABLES, energy_convention, model_behaviour
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.neighbors import list_radius
 from sootdem_cli.scene.scene import Scene, new_parameter_vectors
@@ -51,7 +51,7 @@ def pack_parameters(tables: dict, r_part: float, max_radius: float | None = None
             if key + "_bond" in TABLES["neck"].params:  # necks have no Coulomb limit: no mu or phi
                 P[p.BOND + k] = float(_value(tables, "neck", key + "_bond"))
         flags |= p.EFF_NECK
-        P[p.BREAK_ENERGY_FACTOR] = 1.0 if neck.get("energy_convention") == "reference" else 0.5
+        P[p.BREAK_ENERGY_FACTOR] = 1.0 if energy_convention(tables) == "reference" else 0.5
         if any(neck.get(k) is not None for k in ("psi_n", "psi_t", "psi_r", "psi_o")):
             flags |= p.BREAK_PSI
             for idx, key in ((p.PSI_N, "psi_n"), (p.PSI_T, "psi_t"), (p.PSI_R, "psi_r"), (p.PSI_O, "psi_o")):
@@ -113,6 +113,8 @@ def pack_parameters(tables: dict, r_part: float, max_radius: float | None = None
     IP[p.SOFT_INTERVAL] = int(_value(tables, "run", "soft_interval") or 1)
     if run.get("dashpot", "lagged") != "predicted":
         flags |= p.LAGGED_DASHPOTS
+    # How far the reference's necks reach: its neighbour-list radius (model.neck_reach).
+    P[p.NECK_REACH] = float(run["r_verlet"]) if run.get("r_verlet") is not None else cutoff
     for switch, bit in REFERENCE_BITS.items():
         if model_behaviour(tables, switch) == "reference":
             flags |= bit
@@ -121,7 +123,9 @@ def pack_parameters(tables: dict, r_part: float, max_radius: float | None = None
 
 
 # [model] switch -> the behaviour bit that brings back the published code's behaviour.
-REFERENCE_BITS = {"torsion": p.REF_TORSION}
+REFERENCE_BITS = {"torsion": p.REF_TORSION, "coulomb_limit": p.REF_COULOMB, "rolling_arm": p.REF_ROLLING_ARM,
+                  "spring_order": p.REF_SPRING_ORDER, "triangle_test": p.REF_TRIANGLE,
+                  "facet_vdw": p.REF_FACET_VDW, "first_step": p.REF_FIRST_STEP, "neck_reach": p.REF_NECK_REACH}
 
 
 def make_scene(tables: dict, x, radius=None, *, r_part: float = 14e-9, rho: float = 1700.0, v=None, w=None,

@@ -67,18 +67,98 @@ def closest_point_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
 
 
 @njit(**KERNEL, inline="always")
-def closest_point_body(px, py, pz, tris, ox, oy, oz):
+def _closest_point_segment(px, py, pz, ax, ay, az, bx, by, bz):
+    ex = bx - ax
+    ey = by - ay
+    ez = bz - az
+    t = ((px - ax) * ex + (py - ay) * ey + (pz - az) * ez) / (ex * ex + ey * ey + ez * ez)
+    t = min(max(t, 0.0), 1.0)
+    return ax + t * ex, ay + t * ey, az + t * ez
+
+
+@njit(**KERNEL, inline="always")
+def _half_cross_norm(ax, ay, az, bx, by, bz):
+    cx = ay * bz - az * by
+    cy = az * bx - ax * bz
+    cz = ax * by - ay * bx
+    return 0.5 * math.sqrt(cx * cx + cy * cy + cz * cz)
+
+
+@njit(**KERNEL, inline="always")
+def closest_point_triangle_reference(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
+    """The published code's closest point (model.md §8.1): the projection onto the plane if the three
+    sub-triangle areas sum to at most the facet's area (no tolerance: round-off sends about 17 % of interior
+    points to the edges), else the nearest of the three clamped edge projections."""
+    ux = bx - ax
+    uy = by - ay
+    uz = bz - az
+    vx = cx - ax
+    vy = cy - ay
+    vz = cz - az
+    nx = uy * vz - uz * vy
+    ny = uz * vx - ux * vz
+    nz = ux * vy - uy * vx
+    norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+    area = 0.5 * norm
+    nx /= norm
+    ny /= norm
+    nz /= norm
+    pn = px * nx + py * ny + pz * nz
+    an = ax * nx + ay * ny + az * nz
+    qx = px - pn * nx + an * nx
+    qy = py - pn * ny + an * ny
+    qz = pz - pn * nz + an * nz
+    s = (_half_cross_norm(ax - qx, ay - qy, az - qz, bx - qx, by - qy, bz - qz)
+         + _half_cross_norm(bx - qx, by - qy, bz - qz, cx - qx, cy - qy, cz - qz)
+         + _half_cross_norm(cx - qx, cy - qy, cz - qz, ax - qx, ay - qy, az - qz))
+    if s <= area:
+        return qx, qy, qz
+    best = 1e300
+    rx = 0.0
+    ry = 0.0
+    rz = 0.0
+    for e in range(3):
+        if e == 0:
+            ex, ey, ez = _closest_point_segment(px, py, pz, ax, ay, az, bx, by, bz)
+        elif e == 1:
+            ex, ey, ez = _closest_point_segment(px, py, pz, bx, by, bz, cx, cy, cz)
+        else:
+            ex, ey, ez = _closest_point_segment(px, py, pz, cx, cy, cz, ax, ay, az)
+        d2 = (px - ex) ** 2 + (py - ey) ** 2 + (pz - ez) ** 2
+        if d2 < best:
+            best = d2
+            rx = ex
+            ry = ey
+            rz = ez
+    return rx, ry, rz
+
+
+@njit(**KERNEL, inline="always")
+def closest_point_facet(px, py, pz, tris, t, ox, oy, oz, area_test):
+    """Closest point of triangle t of a body translated by (ox, oy, oz): Ericson's region test, or the
+    reference's area-sum test (``area_test``, model.triangle_test = "reference")."""
+    if area_test:
+        return closest_point_triangle_reference(
+            px, py, pz,
+            tris[t, 0, 0] + ox, tris[t, 0, 1] + oy, tris[t, 0, 2] + oz,
+            tris[t, 1, 0] + ox, tris[t, 1, 1] + oy, tris[t, 1, 2] + oz,
+            tris[t, 2, 0] + ox, tris[t, 2, 1] + oy, tris[t, 2, 2] + oz)
+    return closest_point_triangle(
+        px, py, pz,
+        tris[t, 0, 0] + ox, tris[t, 0, 1] + oy, tris[t, 0, 2] + oz,
+        tris[t, 1, 0] + ox, tris[t, 1, 1] + oy, tris[t, 1, 2] + oz,
+        tris[t, 2, 0] + ox, tris[t, 2, 1] + oy, tris[t, 2, 2] + oz)
+
+
+@njit(**KERNEL, inline="always")
+def closest_point_body(px, py, pz, tris, ox, oy, oz, area_test):
     """Closest point to (px, py, pz) over all triangles of a body translated by (ox, oy, oz); with its distance."""
     best = 1e300
     qx = 0.0
     qy = 0.0
     qz = 0.0
     for t in range(tris.shape[0]):
-        cx_, cy_, cz_ = closest_point_triangle(
-            px, py, pz,
-            tris[t, 0, 0] + ox, tris[t, 0, 1] + oy, tris[t, 0, 2] + oz,
-            tris[t, 1, 0] + ox, tris[t, 1, 1] + oy, tris[t, 1, 2] + oz,
-            tris[t, 2, 0] + ox, tris[t, 2, 1] + oy, tris[t, 2, 2] + oz)
+        cx_, cy_, cz_ = closest_point_facet(px, py, pz, tris, t, ox, oy, oz, area_test)
         dx = px - cx_
         dy = py - cy_
         dz = pz - cz_
@@ -145,6 +225,9 @@ def spring_surface(i, nx, ny, nz, delta, v, w, vp, wp, radius, hist, P, base, vf
     arm = r - delta
     lagged = (flags & p.LAGGED_DASHPOTS) != 0
     torsion_on_normal = (flags & p.REF_TORSION) == 0
+    spring_first = (flags & p.REF_SPRING_ORDER) == 0
+    signed_load = (flags & p.REF_COULOMB) != 0
+    roll_arm = r if (flags & p.REF_ROLLING_ARM) != 0 else arm
     (v_app, vtx, vty, vtz, vrx, vry, vrz, vox, voy, voz) = _surface_velocities(i, nx, ny, nz, arm, r, v, w, vfz)
     (w_app, wtx, wty, wtz, wrx, wry, wrz, wox, woy, woz) = _surface_velocities(i, nx, ny, nz, arm, r, vp, wp,
                                                                               vfz)
@@ -156,15 +239,15 @@ def spring_surface(i, nx, ny, nz, delta, v, w, vp, wp, radius, hist, P, base, vf
     damping = P[base + p.G_N] * u_app * w_app
     ftx, fty, ftz, d_t, fr_t = shear_mode(hist, i, 0, nx, ny, nz, vtx, vty, vtz, utx, uty, utz, wtx, wty, wtz, P[base + p.K_T],
                                           P[base + p.G_T], P[base + p.MU_T], P[base + p.PHI_T], f_n, dt, False,
-                                          True)
+                                          True, spring_first, signed_load)
     frx, fry, frz, d_r, fr_r = shear_mode(hist, i, 1, nx, ny, nz, vrx, vry, vrz, urx, ury, urz, wrx, wry, wrz, P[base + p.K_R],
                                           P[base + p.G_R], P[base + p.MU_R], P[base + p.PHI_R], f_n, dt, False,
-                                          True)
+                                          True, spring_first, signed_load)
     fox, foy, foz, d_o, fr_o = shear_mode(hist, i, 2, nx, ny, nz, vox, voy, voz, uox, uoy, uoz, wox, woy, woz, P[base + p.K_O],
                                           P[base + p.G_O], P[base + p.MU_O], P[base + p.PHI_O], f_n, dt,
-                                          torsion_on_normal, True)
-    tq_out[i, 0] += -arm * (ny * ftz - nz * fty) + arm * (ny * frz - nz * fry) + r * fox
-    tq_out[i, 1] += -arm * (nz * ftx - nx * ftz) + arm * (nz * frx - nx * frz) + r * foy
-    tq_out[i, 2] += -arm * (nx * fty - ny * ftx) + arm * (nx * fry - ny * frx) + r * foz
+                                          torsion_on_normal, True, spring_first, signed_load)
+    tq_out[i, 0] += -arm * (ny * ftz - nz * fty) + roll_arm * (ny * frz - nz * fry) + r * fox
+    tq_out[i, 1] += -arm * (nz * ftx - nx * ftz) + roll_arm * (nz * frx - nx * frz) + r * foy
+    tq_out[i, 2] += -arm * (nx * fty - ny * ftx) + roll_arm * (nx * fry - ny * frx) + r * foz
     return (f_n * nx + ftx, f_n * ny + fty, f_n * nz + ftz, damping + d_t + d_r + d_o,
             fr_t + fr_r + fr_o)

@@ -157,7 +157,11 @@ def spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, slot, P, ba
     r_eff = 2.0 * ri * rj / (ri + rj)
     lagged = (flags & p.LAGGED_DASHPOTS) != 0
     torsion_on_normal = (flags & p.REF_TORSION) == 0
+    spring_first = (flags & p.REF_SPRING_ORDER) == 0
+    signed_load = (flags & p.REF_COULOMB) != 0
     a_roll = r_eff - 0.5 * delta
+    # The rolling torque's arm: r' like the rolling velocity's, or the reference's r (model.md §17 item 3).
+    roll_arm = r_eff if (flags & p.REF_ROLLING_ARM) != 0 else a_roll
     (v_app, vtx, vty, vtz, vrx, vry, vrz, vox, voy, voz) = relative_velocities(
         i, j, nx, ny, nz, a_i, a_j, a_roll, r_eff, v, w)
     (w_app, wtx, wty, wtz, wrx, wry, wrz, wox, woy, woz) = relative_velocities(
@@ -172,13 +176,13 @@ def spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, slot, P, ba
     limited = not bonded
     ftx, fty, ftz, d_t, fr_t = shear_mode(hist, slot, 0, nx, ny, nz, vtx, vty, vtz, utx, uty, utz, wtx, wty, wtz,
                                           P[base + p.K_T], P[base + p.G_T], P[base + p.MU_T], P[base + p.PHI_T],
-                                          f_n, dt, False, limited)
+                                          f_n, dt, False, limited, spring_first, signed_load)
     frx, fry, frz, d_r, fr_r = shear_mode(hist, slot, 1, nx, ny, nz, vrx, vry, vrz, urx, ury, urz, wrx, wry, wrz,
                                           P[base + p.K_R], P[base + p.G_R], P[base + p.MU_R], P[base + p.PHI_R],
-                                          f_n, dt, False, limited)
+                                          f_n, dt, False, limited, spring_first, signed_load)
     fox, foy, foz, d_o, fr_o = shear_mode(hist, slot, 2, nx, ny, nz, vox, voy, voz, uox, uoy, uoz, wox, woy, woz,
                                           P[base + p.K_O], P[base + p.G_O], P[base + p.MU_O], P[base + p.PHI_O],
-                                          f_n, dt, torsion_on_normal, limited)
+                                          f_n, dt, torsion_on_normal, limited, spring_first, signed_load)
 
     add_pair_force(f_out, i, j, f_n * nx + ftx, f_n * ny + fty, f_n * nz + ftz)
     # sliding torque -a n x f_t on both; rolling a_roll n x f_r and torsion r_eff f_o, opposite on j
@@ -188,10 +192,10 @@ def spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, slot, P, ba
     rx = ny * frz - nz * fry
     ry = nz * frx - nx * frz
     rz = nx * fry - ny * frx
-    tq_out[i, 0] += -a_i * sx + a_roll * rx + r_eff * fox
-    tq_out[i, 1] += -a_i * sy + a_roll * ry + r_eff * foy
-    tq_out[i, 2] += -a_i * sz + a_roll * rz + r_eff * foz
-    tq_out[j, 0] += -a_j * sx - a_roll * rx - r_eff * fox
-    tq_out[j, 1] += -a_j * sy - a_roll * ry - r_eff * foy
-    tq_out[j, 2] += -a_j * sz - a_roll * rz - r_eff * foz
+    tq_out[i, 0] += -a_i * sx + roll_arm * rx + r_eff * fox
+    tq_out[i, 1] += -a_i * sy + roll_arm * ry + r_eff * foy
+    tq_out[i, 2] += -a_i * sz + roll_arm * rz + r_eff * foz
+    tq_out[j, 0] += -a_j * sx - roll_arm * rx - r_eff * fox
+    tq_out[j, 1] += -a_j * sy - roll_arm * ry - r_eff * foy
+    tq_out[j, 2] += -a_j * sz - roll_arm * rz - r_eff * foz
     return damping + d_t + d_r + d_o, fr_t + fr_r + fr_o

@@ -21,7 +21,7 @@ from sootdem_cli.engine.jit import KERNEL
 
 @njit(**KERNEL, inline="always")
 def shear_mode(hist, slot, m, nx, ny, nz, vx, vy, vz, ux, uy, uz, wx, wy, wz, k, g, mu, phi, f_load, dt, torsion,
-               limited):
+               limited, spring_first, signed_load):
     """Advance spring ``hist[slot, m]``; return (f, damping power, friction loss over this step).
 
     The damping power is -f_damping . w with w the relative velocity predicted at the end of the step:
@@ -32,6 +32,11 @@ def shear_mode(hist, slot, m, nx, ny, nz, vx, vy, vz, ux, uy, uz, wx, wy, wz, k,
     the restitution coefficient at dt = 1e-13 s), or the velocity predicted at the end of the step
     (run.dashpot = "predicted": second order, 0.05 % there, but stable only for a summed damping rate
     nu dt < 1 instead of 2). ``f`` acts on particle i.
+
+    The published code's behaviours, each one flag (model.md §3.2 step 7): ``torsion`` False projects a
+    torsion spring like the others (Q1); ``spring_first`` False evaluates the force from the spring before
+    this step's increment, which a stick step then adds (the reference's explicit update); ``signed_load``
+    uses the unclamped normal force as Coulomb load, so a negative load reverses friction (Q2).
     """
     sx = hist[slot, m, 0]
     sy = hist[slot, m, 1]
@@ -62,16 +67,24 @@ def shear_mode(hist, slot, m, nx, ny, nz, vx, vy, vz, ux, uy, uz, wx, wy, wz, k,
                 sy = 0.0
                 sz = 0.0
     e_before = 0.5 * k * length2
+    # The spring the force sees: after this step's increment, or before it (the reference's order). One
+    # expression for both, so that the default path compiles to the same arithmetic as without the switch.
+    bx = sx
+    by = sy
+    bz = sz
     sx += vx * dt
     sy += vy * dt
     sz += vz * dt
-    fx = -k * sx - g * ux
-    fy = -k * sy - g * uy
-    fz = -k * sz - g * uz
+    ex = sx if spring_first else bx
+    ey = sy if spring_first else by
+    ez = sz if spring_first else bz
+    fx = -k * ex - g * ux
+    fy = -k * ey - g * uy
+    fz = -k * ez - g * uz
     damping = g * (ux * wx + uy * wy + uz * wz)
     friction = 0.0
     if limited:
-        f_static = mu * (f_load if f_load > 0.0 else 0.0)
+        f_static = mu * (f_load if (f_load > 0.0 or signed_load) else 0.0)
         fmag = math.sqrt(fx * fx + fy * fy + fz * fz)
         if fmag > f_static:
             # Slip: the force drops to the dynamic limit and the spring is set to match it.
