@@ -130,7 +130,10 @@ def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, 
                cnt):
     """Bonded necks, evaluated whatever the distance of the pair (a neck never leaves a list), or, as in the
     reference, only while the pair is closer than run.r_verlet (p.REF_NECK_REACH, model.md §11)."""
-    reach = P[p.NECK_REACH] if (flags & p.REF_NECK_REACH) != 0 else np.inf
+    # (Tested only when asked for: a diverging run's infinite distances must still reach the kernel, whose
+    # non-finite force stops the run.)
+    limit_reach = (flags & p.REF_NECK_REACH) != 0
+    reach = P[p.NECK_REACH]
     damp = 0.0
     n_eval = 0
     for k in range(k0, k1):
@@ -142,7 +145,7 @@ def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, 
         dy = x[i, 1] - x[j, 1]
         dz = x[i, 2] - x[j, 2]
         d = math.sqrt(dx * dx + dy * dy + dz * dz)
-        if d >= reach:
+        if limit_reach and d >= reach:
             continue
         nx, ny, nz = unit_normal(dx, dy, dz, d)
         dmp, _ = spring_pair(i, j, nx, ny, nz, radius[i] + radius[j] - d, v, w, vp, wp, radius, neck_hist, k, P,

@@ -4,10 +4,12 @@ One routine serves frictional contacts (Coulomb-limited), necks (no limit) and f
 differences from the reference (docs/differences.md):
 
 - the torsion spring is kept along the contact normal (the reference projects it onto the tangent plane,
-  quirk Q1, which ``torsion = False`` reproduces: model.torsion = "reference"), so torsion stays torsion;
+  quirk Q1), so torsion stays torsion;
 - the Coulomb limit uses the non-negative normal load max(f_n, 0) (quirk Q2);
 - the spring is advanced by v dt *before* the force is evaluated, so the spring and the normal overlap
   describe the same configuration. The reference's lagged spring injects energy at O(dt) per period.
+
+Each can be switched back (model.torsion, model.coulomb_limit, model.spring_order): see shear_mode.
 """
 
 from __future__ import annotations
