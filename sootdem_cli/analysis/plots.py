@@ -226,7 +226,10 @@ def _plot_energies(run: _Run):
             if p in obs and np.any(obs[p][1] != 0.0):
                 curves.append((p, obs[p], dict(style, ls="--")))
 
-    add("kinetic", _KINETIC_PARTS, lw=1.4)
+    # Kinetic energy gets its own log-scaled panel: next to a potential or dissipated energy it is often
+    # several decades smaller and would lie flat on the zero line of a shared linear axis.
+    kinetic = [(name, obs[name]) for name in ("kinetic",) + _KINETIC_PARTS
+               if name in obs and np.any(obs[name][1] > 0.0)]
     # Potential components are what tells one effect from another, so they are drawn individually; the sum
     # only when no component is non-zero (or none was written).
     parts = [p for p in _POTENTIAL_PARTS if p in obs and np.any(obs[p][1] != 0.0)]
@@ -239,15 +242,27 @@ def _plot_energies(run: _Run):
     if "energy_total" in obs:
         curves.append(("energy_total", obs["energy_total"], dict(lw=1.8, color="k", ls=":")))
     balance = obs.get("energy_balance_error")
-    if not curves and balance is None:
+    if not curves and not kinetic and balance is None:
         return None
 
-    fig = _figure((8.0, 6.4 if (curves and balance is not None) else 4.2))
-    n_panels = int(bool(curves)) + int(balance is not None)
+    n_panels = int(bool(kinetic)) + int(bool(curves)) + int(balance is not None)
+    fig = _figure((8.0, 1.6 + 2.4 * n_panels))
     axes = fig.subplots(n_panels, 1, sharex=True, squeeze=False)[:, 0]
-    all_t = np.concatenate([c[1][0] for c in curves] + ([balance[0]] if balance is not None else []))
+    all_t = np.concatenate([c[1][0] for c in curves] + [tv[0] for _, tv in kinetic]
+                           + ([balance[0]] if balance is not None else []))
     tf, tlabel = _prefix(all_t, "s")
     i = 0
+    if kinetic:
+        ax = axes[i]
+        i += 1
+        for k, (name, (t, v)) in enumerate(kinetic):
+            positive = v > 0.0
+            ax.plot(t[positive] / tf, v[positive], label=name, lw=1.4 if k == 0 else 1.0,
+                    ls="-" if k == 0 else "--")
+        ax.set_yscale("log")
+        ax.set_ylabel("kinetic energy (J)")
+        ax.legend(fontsize=7, loc="best", framealpha=0.8)
+        ax.grid(alpha=0.3, which="both")
     if curves:
         ax = axes[i]
         i += 1
@@ -276,12 +291,16 @@ def _plot_energies(run: _Run):
 
 
 _MORPHOLOGY = (("radius_of_gyration", "R_g (nm)", 1e-9), ("coordination_number", "coordination number", 1.0),
-               ("neck_count", "neck count", 1.0), ("convexity_3d", "convexity 3-D", 1.0),
-               ("convexity_2d_mean", "convexity 2-D (mean)", 1.0))
+               ("n_clusters", "number of clusters", 1.0), ("neck_count", "neck count", 1.0),
+               ("convexity_3d", "convexity 3-D", 1.0), ("convexity_2d_mean", "convexity 2-D (mean)", 1.0))
 
 
 def _plot_morphology(run: _Run):
     obs = run.observables(name for name, _, _ in _MORPHOLOGY)
+    if "n_clusters" in obs and "neck_count" in obs and not np.any(obs["neck_count"][1]):
+        # generate: clusters stick without necks, so the neck count is a flat zero and the cluster count
+        # is what tells how far the aggregation went.
+        del obs["neck_count"]
     present = [m for m in _MORPHOLOGY if m[0] in obs]
     if not present:
         return None
@@ -327,10 +346,18 @@ def _plot_force_displacement(run: _Run):
 
     fig = _figure((8.0, 5.0))
     ax = fig.add_subplot()
+    # The axes follow the filtered force, what the cantilever measures: the raw force's contact spikes
+    # (hundreds of nN, thousands of times the adhesion peaks) would flatten it to a line. They are clipped.
+    lo, hi = float(min(f.min(), 0.0)), float(max(f.max(), 0.0))
+    pad = 0.08 * (hi - lo) if hi > lo else max(abs(hi), 1e-12)
+    ylim = ((lo - pad) * 1e9, (hi + pad) * 1e9)
     if raw is not None and np.any(np.isfinite(raw)) and not np.array_equal(raw, f):
-        ax.plot(d * 1e9, raw * 1e9, color="0.75", lw=0.7, label="raw", zorder=1)
-    ax.plot(d * 1e9, f * 1e9, color="C0", lw=1.1, label="force", zorder=2)
+        off = np.any((raw * 1e9 < ylim[0]) | (raw * 1e9 > ylim[1]))
+        label = (f"raw (clipped; {np.nanmin(raw) * 1e9:.3g} to {np.nanmax(raw) * 1e9:.3g} nN)" if off else "raw")
+        ax.plot(d * 1e9, raw * 1e9, color="0.75", lw=0.7, label=label, zorder=1)
+    ax.plot(d * 1e9, f * 1e9, color="C0", lw=1.1, label="force (cantilever-filtered)", zorder=2)
     ax.axhline(0.0, color="0.5", lw=0.6, zorder=0)
+    ax.set_ylim(*ylim)
     info = []
     if feat is not None and feat["n_peaks"]:
         peaks = feat["peaks"]
@@ -339,11 +366,10 @@ def _plot_force_displacement(run: _Run):
         # Each drop is drawn at its peak's abscissa: in a sawtooth the force jumps back almost vertically.
         ax.vlines(px, pf, np.array([p["trough_force"] for p in peaks]) * 1e9, colors="C3", lw=1.0, zorder=3)
         ax.plot(px, pf, "v", color="C3", ms=7, label=f"peaks ({feat['n_peaks']})", zorder=4)
-        mid_last = 0.5 * (pf[-1] + peaks[-1]["trough_force"] * 1e9)
-        ax.annotate(f"F_max = {feat['F_max'] * 1e9:.3g} nN", (px[0], pf[0]), xytext=(8, 2),
-                    textcoords="offset points", fontsize=8, color="C3", va="bottom")
-        ax.annotate(f"dF_final = {feat['dF_final'] * 1e9:.3g} nN", (px[-1], mid_last),
-                    xytext=(8, 0), textcoords="offset points", fontsize=8, color="C3", va="center")
+        # Peaks are numbered (the values are in the box): labels with values would overlap on close peaks.
+        for k, (x_k, f_k) in enumerate(zip(px, pf), start=1):
+            ax.annotate(str(k), (x_k, f_k), xytext=(0, -11), textcoords="offset points", fontsize=7,
+                        color="C3", ha="center", va="top")
         info.append(f"peaks: {feat['n_peaks']}")
         info.append(f"F_max = {feat['F_max'] * 1e9:.3g} nN")
         info.append(f"dF_final = {feat['dF_final'] * 1e9:.3g} nN")

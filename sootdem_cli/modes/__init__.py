@@ -11,27 +11,54 @@ from pathlib import Path
 from sootdem_cli.errors import DeckError
 
 
-def _registry() -> dict:
-    # Imported lazily so that `sootdem --help` and deck checks never pay for compiling the engine.
-    from sootdem_cli.modes import afm, deform, deposit, generate, neck, restructure
+def _mode_module(mode: str):
+    # Imported lazily, one mode only, so that `sootdem --help` and deck checks never pay for compiling the
+    # engine and a run pays only for its own mode's imports.
+    import importlib
 
-    return {"generate": generate.run, "neck": neck.run, "deposit": deposit.run, "deform": deform.run,
-            "afm": afm.run, "restructure": restructure.run}
+    return importlib.import_module(f"sootdem_cli.modes.{mode}") if mode in MODE_NAMES else None
 
 
 MODE_NAMES = ("generate", "neck", "deposit", "deform", "afm", "restructure")
 
 
-def run_deck(deck, outdir: Path, quiet: bool = False, argv: list[str] | None = None, resume: bool = False) -> dict:
-    from sootdem_cli.deck.derived import enforce_dt_check
+def run_scene(deck):
+    """The scene `sootdem run` builds from this deck (nothing run, nothing written), or None for the modes
+    that step no dynamics (neck, tunable generation): `sootdem check` judges the time step on it."""
+    if deck.mode == "generate" and deck.get("generate", "method", "dem") == "tunable":
+        return None
+    classes = {"generate": "GenerateRun", "deposit": "DepositRun", "deform": "DeformRun", "afm": "AfmRun",
+               "restructure": "RestructureRun"}
+    if deck.mode not in classes:
+        return None
+    run = getattr(_mode_module(deck.mode), classes[deck.mode])
+    return run(deck, Path(deck.path).parent, quiet=True).build_scene()
 
-    enforce_dt_check(deck)  # refuses a dt beyond the stability limit; the CLI prints the milder warnings
-    runners = _registry()
-    runner = runners.get(deck.mode)
+
+def run_deck(deck, outdir: Path, quiet: bool = False, argv: list[str] | None = None, resume: bool = False) -> dict:
+    # The time step is judged once, by the driver, on the scene it builds (scene/checks.py).
+    module = _mode_module(deck.mode)
+    runner = getattr(module, "run", None)
     if runner is None:
         raise DeckError(f"mode '{deck.mode}' is not available in this version of sootdem",
                         file=deck.path, key="mode", fix="use one of: " + ", ".join(MODE_NAMES))
     return runner(deck, Path(outdir), quiet=quiet, argv=argv or [], resume=resume)
+
+
+def run_in_folder(deck, outdir: Path | None = None, *, quiet: bool = False,
+                  argv: list[str] | None = None) -> tuple[dict, Path]:
+    """What ``sootdem run`` does with a loaded deck, for the CLI and the Python API alike.
+
+    Picks the output folder (default: a folder named after the deck, next to it), writes the resolved deck
+    to OUTDIR/deck.toml, runs (the driver judges the time step on the scene it builds), and returns
+    ``(summary, outdir)``.
+    """
+    from sootdem_cli.io.atomic import atomic_write_text
+
+    outdir = Path(outdir) if outdir is not None else deck.path.parent / deck.path.stem
+    outdir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(outdir / "deck.toml", deck.to_toml())
+    return run_deck(deck, outdir, quiet=quiet, argv=argv), outdir
 
 
 def resume(outdir: Path, quiet: bool = False, argv: list[str] | None = None) -> dict:

@@ -8,12 +8,13 @@ import time
 import numpy as np
 
 from sootdem_cli import __version__
-from sootdem_cli.analysis.morphology import coordination_number, radius_of_gyration
+from sootdem_cli.analysis.morphology import (coordination_number, neck_fraction, pairs_within_gap,
+                                              radius_of_gyration)
 from sootdem_cli.io.aggregates import Aggregate, write_aggregate, write_neck_vtk
 from sootdem_cli.io.atomic import atomic_write_text
-from sootdem_cli.io.h5md import TrajectoryWriter
+from sootdem_cli.io.h5md import TrajectoryWriter, link_h5md_name
 from sootdem_cli.io.vtu import FrameSeries
-from sootdem_cli.modes.driver import _jsonable
+from sootdem_cli.modes.driver import _jsonable, with_units
 
 
 def write_prepared(deck, outdir, agg: Aggregate, results: dict, started: float, mode: str,
@@ -29,10 +30,15 @@ def write_prepared(deck, outdir, agg: Aggregate, results: dict, started: float, 
     write_aggregate(outdir / "state_final.h5", agg, type="h5", r_part=r_part)
     write_aggregate(outdir / "final.vtk", agg, type="vtk", r_part=r_part)
     necks = agg.necks if agg.necks is not None else np.zeros((0, 2), np.int64)
-    write_neck_vtk(outdir / "necks_final.vtk", agg.positions, necks, r_part, strengths=agg.neck_strengths)
+    write_neck_vtk(outdir / "necks_final.vtk", agg.positions, necks, r_part, strengths=agg.neck_strengths,
+                   radii=agg.radii)
     rg = float(radius_of_gyration(agg.positions))
     cn = float(coordination_number(agg.positions, agg.radii, 0.1 * r_part))
-    neck_data = {"strength": agg.neck_strengths} if agg.neck_strengths is not None else None
+    # Necks placed on these positions are at rest: no strain energy yet (the arrays of a run's frames).
+    rest = np.zeros(len(necks))
+    neck_data = {"strain_energy": rest, "energy_tensile": rest, "energy_shear": rest}
+    if agg.neck_strengths is not None:
+        neck_data["strength"] = agg.neck_strengths
     zeros = np.zeros((agg.n, 3))
     velocities = agg.velocities if agg.velocities is not None else zeros
     spins = agg.angular_velocities if agg.angular_velocities is not None else zeros
@@ -43,11 +49,26 @@ def write_prepared(deck, outdir, agg: Aggregate, results: dict, started: float, 
             traj.append_frame(0, 0.0, agg.positions, velocities, spins, agg.radii, np.arange(agg.n), necks=necks,
                               neck_data=neck_data, observables={"radius_of_gyration": rg, "coordination_number": cn,
                                                                 "neck_count": float(len(necks))})
+            report = results.get("necks") if isinstance(results.get("necks"), dict) else {}
+            traj.set_necks_inserted(int(report.get("necks_initial", len(necks))))
+        link_h5md_name(outdir / "trajectory.h5")
     if deck.get("output", "vtu", True):
         with FrameSeries(outdir) as frames:
-            frames.write(0, 0.0, agg.positions, agg.radii, ids=np.arange(agg.n), necks=necks, neck_data=neck_data)
+            # The point arrays of a time-stepping run's frames (README), so one ParaView recipe fits all.
+            counts = np.bincount(necks.ravel(), minlength=agg.n) if len(necks) else np.zeros(agg.n, np.int64)
+            touching = pairs_within_gap(agg.positions, agg.radii, 0.1 * r_part)
+            coordination = (np.bincount(touching.ravel(), minlength=agg.n) if len(touching)
+                            else np.zeros(agg.n, np.int64))
+            fixed = agg.fixed if agg.fixed is not None else np.zeros(agg.n, bool)
+            frames.write(0, 0.0, agg.positions, agg.radii, velocities, spins, ids=np.arange(agg.n),
+                         point_data={"neck_count": counts.astype(np.float64),
+                                     "coordination": coordination.astype(np.float64),
+                                     "fixed": fixed.astype(np.float64)},
+                         necks=necks, neck_data=neck_data)
     results = {"n_particles": agg.n, "radius_of_gyration_m": rg, "coordination_number": cn,
                "neck_count": int(len(necks)), **results}
+    if isinstance(results.get("necks"), dict) and "necks_initial" in results["necks"]:
+        results["necks"]["neck_fraction"] = neck_fraction(len(necks), results["necks"]["necks_initial"])
     outputs = sorted(f.name for f in outdir.iterdir() if f.is_file() and f.name != "summary.json")
     wall = time.perf_counter() - started
     summary = {"mode": mode, "variant": deck.variant, "deck": str(deck.path), "n_particles": agg.n, "n_steps": 0,
@@ -55,6 +76,6 @@ def write_prepared(deck, outdir, agg: Aggregate, results: dict, started: float, 
                "stop_reason": None, "message": "", "wall_time_s": wall, "particle_steps_per_s": None,
                "threads": 1, "active_effects": [], "counters": {}, "energies": {}, "energy_balance_error": None,
                "results": results, "outputs": outputs, "sootdem_version": __version__, "rng_seed": seed}
-    summary = _jsonable(summary)
+    summary = with_units(_jsonable(summary))
     atomic_write_text(outdir / "summary.json", json.dumps(summary, indent=2) + "\n")
     return summary
