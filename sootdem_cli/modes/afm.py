@@ -65,8 +65,10 @@ class AfmRun(ModeRun):
     def tip_gaps(self, sim) -> np.ndarray:
         """Surface gap of every primary to the tip body (negative: touching)."""
         s = sim.state
+        area_test = bool(s.IP[p.FLAGS] & p.REF_TRIANGLE)   # the closest point the engine uses (model.triangle_test)
         return np.array([closest_point_body(s.x[i, 0], s.x[i, 1], s.x[i, 2], s.tip_tris, 0.0, 0.0,
-                                            s.tip_state[p.TS_OFFSET])[3] - s.radius[i] for i in range(len(s.x))])
+                                            s.tip_state[p.TS_OFFSET], area_test)[3] - s.radius[i]
+                         for i in range(len(s.x))])
 
     def load_path_broken(self, sim) -> bool:
         """Whether nothing connects the tip to the substrate any more: in the graph of primaries joined where
