@@ -161,15 +161,18 @@ def format_effects(deck) -> list[str]:
 
 @main.command("run")
 @_DECK_ARG
-@click.option("-o", "--outdir", type=click.Path(file_okay=False, path_type=Path),
+@click.option("-o", "--outdir", type=click.Path(file_okay=False),
               help="Output folder (default: a folder named after the deck, next to it).")
 @set_option
 @click.option("--quiet", is_flag=True, help="No progress bar and no summary (for batch scripts).")
+@click.option("--overwrite", is_flag=True, help="Replace the finished (or resumable) run in OUTDIR; its files "
+              "are removed once the new run has passed its checks.")
 @handle_errors
-def run_cmd(deck_path: Path, outdir: Path | None, overrides: tuple[str, ...], quiet: bool) -> None:
+def run_cmd(deck_path: Path, outdir: str | None, overrides: tuple[str, ...], quiet: bool, overwrite: bool) -> None:
     """Run the simulation described by DECK.
 
-    The resolved deck (every default filled in) is written to OUTDIR/deck.toml first.
+    The resolved deck (every default filled in) is written to OUTDIR/deck.toml first. A folder that holds
+    a finished run is refused unless --overwrite; one run at a time writes to a folder.
 
     \b
     Example:
@@ -184,12 +187,13 @@ def run_cmd(deck_path: Path, outdir: Path | None, overrides: tuple[str, ...], qu
     _warn(enforce_dt_check(deck))
     if outdir is None:
         outdir = deck.path.parent / deck.path.stem
-    outdir.mkdir(parents=True, exist_ok=True)
-    _write_text(outdir / "deck.toml", deck.to_toml())
+    elif not outdir.strip():
+        raise DeckError("empty folder name", key="--outdir", fix="give the output folder, e.g. -o out/run1")
+    outdir = Path(outdir)
 
     from sootdem_cli.modes import run_deck
 
-    summary = run_deck(deck, outdir, quiet=quiet, argv=list(sys.argv))
+    summary = run_deck(deck, outdir, quiet=quiet, argv=list(sys.argv), overwrite=overwrite)
     if not quiet:
         _print_run_summary(summary, outdir)
 

@@ -143,9 +143,10 @@ def test_usage_errors_exit_2(runner):
 def test_run_writes_resolved_deck_and_prints_summary(runner, deck, monkeypatch):
     seen = {}
 
-    def fake_run_deck(d, outdir, quiet=False, argv=None):
-        seen.update(deck=d, outdir=outdir, quiet=quiet, argv=argv)
-        assert (outdir / "deck.toml").is_file()
+    # The real run_deck writes d.to_toml() as OUTDIR/deck.toml once the run has passed its checks
+    # (tests/test_run_folder.py); here the resolved deck is checked as it is handed over.
+    def fake_run_deck(d, outdir, quiet=False, argv=None, overwrite=False):
+        seen.update(deck=d, outdir=outdir, quiet=quiet, argv=argv, overwrite=overwrite)
         return {"mode": "restructure", "status": "completed", "n_particles": 10, "steps_done": 10000,
                 "wall_time_s": 1.0, "particle_steps_per_s": 1e5, "threads": 1, "active_effects": ["contact"],
                 "energy_balance_error": 1e-9, "results": {"rg_final": 1.5e-7, "necks": {"initial": 10, "final": 8}}}
@@ -156,7 +157,7 @@ def test_run_writes_resolved_deck_and_prints_summary(runner, deck, monkeypatch):
     outdir = deck.parent / "example"
     assert seen["outdir"] == outdir and seen["quiet"] is False and isinstance(seen["argv"], list)
     assert seen["deck"].get("neck", "frac_necks") == 0.5
-    resolved = tomllib.loads((outdir / "deck.toml").read_text())
+    resolved = tomllib.loads(seen["deck"].to_toml())
     assert resolved["neck"]["frac_necks"] == 0.5 and resolved["contact"]["k_n"] == 1e4
     assert resolved["neck"]["energy_convention"] == "true" and "vdw" not in resolved
     assert "rg_final: 1.5e-07" in result.stdout and "initial = 10" in result.stdout
@@ -165,7 +166,7 @@ def test_run_writes_resolved_deck_and_prints_summary(runner, deck, monkeypatch):
     other = deck.parent / "elsewhere" / "run1"
     result = runner.invoke(main, ["run", str(deck), "-o", str(other), "--quiet"])
     assert result.exit_code == 0 and seen["quiet"] is True and seen["outdir"] == other
-    assert (other / "deck.toml").is_file() and result.stdout == ""
+    assert result.stdout == "" and seen["overwrite"] is False
 
 
 def test_run_failures_exit_1_without_traceback(runner, deck, monkeypatch):

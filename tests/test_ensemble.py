@@ -283,7 +283,9 @@ def test_failing_run_is_reported_and_others_finish(project):
     again = run_sweep(prepare(load_sweep(path), project / "out"), jobs=2, runner=FAKE, quiet=True)
     assert again.count("skipped") == 4 and again.count("failed") == 4
     assert (project / "out" / "runs" / "run_0000" / "calls.txt").read_text() == before
-    assert len((project / "out" / "runs" / "run_0002" / "calls.txt").read_text().split()) == 2
+    # The retry starts from a clean folder: the failed try's files (its calls.txt line) are gone.
+    assert len((project / "out" / "runs" / "run_0002" / "calls.txt").read_text().split()) == 1
+    assert (project / "out" / "runs" / "run_0002" / "error.txt").exists()
 
 
 def test_execute_run_skips_only_finished_summaries(project):

@@ -79,8 +79,6 @@ def test_interrupted_then_resumed_equals_uninterrupted(tmp_path, monkeypatch):
 
     # Interrupt the second run between two compiled chunks, away from any dump.
     part = tmp_path / "part"
-    part.mkdir()
-    (part / "deck.toml").write_text(load_deck(deck_path).to_toml())
     holder = {}
     original_run = driver.ModeRun.run
 
@@ -103,7 +101,7 @@ def test_interrupted_then_resumed_equals_uninterrupted(tmp_path, monkeypatch):
     monkeypatch.setattr(driver, "_StopSignal", lambda: Interrupt(holder, 1337))
     monkeypatch.setattr(driver, "CHUNK_WALL_SECONDS", 1e-4)  # small chunks: the stop lands mid-interval
     with pytest.raises(RunError, match="interrupted"):
-        run_deck(load_deck(part / "deck.toml"), part, quiet=True)
+        run_deck(load_deck(deck_path), part, quiet=True)
     summary = json.loads((part / "summary.json").read_text())
     assert summary["status"] == "interrupted"
     assert (part / "checkpoint.h5").exists()

@@ -94,6 +94,8 @@ def _num(x: float) -> str:
 
 GE0 = Range(0.0)
 GT0 = Range(0.0, None, False)
+# Seeds are stored as HDF5 int64 attributes.
+SEED = Range(0, 2 ** 63 - 1)
 UNIT_INTERVAL = Range(0.0, 1.0)
 
 
@@ -225,10 +227,10 @@ _RUN = _table("run", "time integration, dumps, neighbour lists", [
     _int("run", "dump_period", None,
          "dump every k steps instead of n_dumps (GUI decks); converted to n_dumps at load", Range(1),
          unit="steps"),
-    _int("run", "rng_seed", 0, "seed of the random generator (neck removal, targets, placement)", GE0),
+    _int("run", "rng_seed", 0, "seed of the random generator (neck removal, targets, placement)", SEED),
     _real("run", "perturb", "m", 0.0, "displace each primary's start by this distance in a random direction "
           "(chaos and noise-floor studies)", GE0, modes=_ALL_BUT_GENERATE),
-    _int("run", "perturb_seed", 0, "seed of the random directions of run.perturb", GE0, modes=_ALL_BUT_GENERATE),
+    _int("run", "perturb_seed", 0, "seed of the random directions of run.perturb", SEED, modes=_ALL_BUT_GENERATE),
     _real("run", "r_verlet", "m", None, "centre-distance cutoff of all pair forces, as in the reference", GT0),
     _int("run", "neighbor_update_period", None,
          "rebuild the neighbour list every k steps instead of the skin test", Range(1), unit="steps"),

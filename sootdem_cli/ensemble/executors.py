@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any, Callable, TextIO
 
 from sootdem_cli.errors import DeckError
+from sootdem_cli.io.run_folder import SWEEP_MARKER, RunFolder, run_files_consistent
 
 __all__ = ["execute_run", "run_sweep", "SweepResult", "resolve_runner", "RUNNER_ENV", "default_jobs"]
 
@@ -34,7 +35,7 @@ RUNNER_ENV = "SOOTDEM_SWEEP_RUNNER"
 SUMMARY = "summary.json"
 ERROR = "error.txt"
 # Present while a run executes; one left behind after a pool broke names the runs its workers were on.
-MARKER = ".sweep_running"
+MARKER = SWEEP_MARKER
 
 
 def default_jobs() -> int:
@@ -69,7 +70,8 @@ def summary_finished(summary: dict | None) -> bool:
 
 
 def finished(outdir: str | os.PathLike) -> bool:
-    return summary_finished(read_summary(outdir))
+    """A finished run whose folder holds its own files only (a mixed folder is rerun, not skipped)."""
+    return Path(outdir).is_dir() and run_files_consistent(Path(outdir))
 
 
 _RUNNERS: dict[str, Callable] = {}
@@ -130,10 +132,14 @@ def execute_run(deck_path: str | os.PathLike, outdir: str | os.PathLike,
         return result
     t0 = time.perf_counter()
     marker = outdir / MARKER
+    folder = None
     try:
-        outdir.mkdir(parents=True, exist_ok=True)
+        # The folder's lock for the whole run; the files of an earlier try (a failed run, a mixed folder)
+        # go before the run starts, the prepared deck is written back.
+        deck_text = Path(deck_path).read_text(encoding="utf-8")
+        folder = RunFolder(outdir, overwrite=True, deck_text=deck_text).acquire()
+        folder.begin()
         marker.write_text(f"{os.getpid()}\n", encoding="utf-8")
-        (outdir / ERROR).unlink(missing_ok=True)
         from sootdem_cli.deck.load import load_deck
 
         fn = resolve_runner(runner)
@@ -164,6 +170,8 @@ def execute_run(deck_path: str | os.PathLike, outdir: str | os.PathLike,
             marker.unlink(missing_ok=True)
         except OSError:
             pass
+        if folder is not None:
+            folder.release()
     return result
 
 

@@ -504,6 +504,7 @@ def prepare(spec: SweepSpec, sweepdir: str | os.PathLike) -> Sweep:
     from sootdem_cli.deck.derived import enforce_dt_check
     from sootdem_cli.deck.load import load_deck
     from sootdem_cli.ensemble.executors import finished
+    from sootdem_cli.io.run_folder import mark_run_folder
 
     folder = Path(os.path.abspath(sweepdir))
     runs = expand(spec)
@@ -549,6 +550,7 @@ def prepare(spec: SweepSpec, sweepdir: str | os.PathLike) -> Sweep:
                                 fix=f"use a new folder with -o, or delete {run.outdir} to rerun it")
             continue
         run.outdir.mkdir(parents=True, exist_ok=True)
+        mark_run_folder(run.outdir)
         _write_if_changed(run.deck, text)
 
     manifest = {

@@ -22,8 +22,12 @@ def _registry() -> dict:
 MODE_NAMES = ("generate", "neck", "deposit", "deform", "afm", "restructure")
 
 
-def run_deck(deck, outdir: Path, quiet: bool = False, argv: list[str] | None = None, resume: bool = False) -> dict:
+def run_deck(deck, outdir: Path, quiet: bool = False, argv: list[str] | None = None, resume: bool = False,
+             overwrite: bool = False) -> dict:
+    """Run ``deck`` into ``outdir`` under the folder's lock (io.run_folder: a finished run there is refused
+    unless ``overwrite``; a run refused before its first write leaves the folder as it was)."""
     from sootdem_cli.deck.derived import enforce_dt_check
+    from sootdem_cli.io.run_folder import RunFolder
 
     enforce_dt_check(deck)  # refuses a dt beyond the stability limit; the CLI prints the milder warnings
     runners = _registry()
@@ -31,7 +35,15 @@ def run_deck(deck, outdir: Path, quiet: bool = False, argv: list[str] | None = N
     if runner is None:
         raise DeckError(f"mode '{deck.mode}' is not available in this version of sootdem",
                         file=deck.path, key="mode", fix="use one of: " + ", ".join(MODE_NAMES))
-    return runner(deck, Path(outdir), quiet=quiet, argv=argv or [], resume=resume)
+    folder = RunFolder(outdir, overwrite=overwrite, resume=resume,
+                       deck_text=None if resume else deck.to_toml()).acquire()
+    try:
+        summary = runner(deck, Path(outdir), quiet=quiet, argv=argv or [], resume=resume)
+    except BaseException:
+        folder.release(discard=True)
+        raise
+    folder.release()
+    return summary
 
 
 def resume(outdir: Path, quiet: bool = False, argv: list[str] | None = None) -> dict:
@@ -40,6 +52,9 @@ def resume(outdir: Path, quiet: bool = False, argv: list[str] | None = None) -> 
 
     outdir = Path(outdir)
     deck_path = outdir / "deck.toml"
+    if outdir.exists() and not outdir.is_dir():
+        raise DeckError("is a file, not a run's output folder", file=outdir,
+                        fix="give the folder a run wrote with `sootdem run DECK -o OUTDIR`")
     if not deck_path.exists():
         raise DeckError("not a sootdem output folder (no deck.toml)", file=outdir,
                         fix="give the folder a run wrote with `sootdem run DECK -o OUTDIR`")

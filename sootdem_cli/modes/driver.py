@@ -12,11 +12,13 @@ continues from it and produces the trajectory an uninterrupted run would have wr
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import signal
 import sys
 import time
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import h5py
@@ -30,6 +32,7 @@ from sootdem_cli.errors import DeckError, RunError
 from sootdem_cli.io.aggregates import Aggregate, write_aggregate, write_neck_vtk
 from sootdem_cli.io.atomic import atomic_path, atomic_write_text
 from sootdem_cli.io.h5md import TrajectoryWriter
+from sootdem_cli.io.run_folder import begin_writing, deck_digest, disk_full, disk_full_message
 from sootdem_cli.io.vtu import FrameSeries
 
 CHECKPOINT = "checkpoint.h5"
@@ -162,7 +165,6 @@ class ModeRun:
 
     # -- the run -------------------------------------------------------------------------------------
     def run(self, resume: bool = False) -> dict:
-        self.outdir.mkdir(parents=True, exist_ok=True)
         scene = self.build_scene()
         from sootdem_cli.scene.checks import check_time_step
 
@@ -175,14 +177,50 @@ class ModeRun:
             self._load_checkpoint(sim)
         else:
             self.prepare(sim)
+        # Everything above may still refuse the run; from here on it writes (and clears an earlier run).
+        begin_writing(self.outdir)
+        try:
+            return self._write_run(sim, scene, resume)
+        except OSError as err:
+            if not disk_full(err):
+                raise
+            # HDF5 and the atomic writers have already left every completed file intact; stop writing.
+            self.status = "failed"
+            self._close_writers(quiet=True)
+            message = disk_full_message(self.outdir, sim.step)
+            self.messages.append(message)
+            with contextlib.suppress(OSError):
+                self._write_summary(sim, final=True)
+            raise RunError(message) from None
+
+    def _write_run(self, sim: Simulation, scene, resume: bool) -> dict:
         command = " ".join(self.argv) if self.argv else "sootdem"
         h5_on = bool(self.deck.get("output", "h5", True))
         vtu_on = bool(self.deck.get("output", "vtu", True))
-        self.traj = (TrajectoryWriter(self.outdir / "trajectory.h5", scene.n, parameters_toml=self.deck.to_toml(),
-                                      version=__version__, seed=self.seed, command_line=command,
-                                      neck_capacity=max(len(scene.necks), 1), append=resume)
-                     if h5_on else None)
-        self.frames = FrameSeries(self.outdir, append=resume) if vtu_on else None
+        try:
+            self.traj = (TrajectoryWriter(self.outdir / "trajectory.h5", scene.n,
+                                          parameters_toml=self.deck.to_toml(), version=__version__, seed=self.seed,
+                                          command_line=command, neck_capacity=max(len(scene.necks), 1),
+                                          append=resume)
+                         if h5_on else None)
+        except (ValueError, FileNotFoundError) as err:
+            raise DeckError(f"the trajectory of the interrupted run cannot be continued ({err})",
+                            file=self.outdir / "trajectory.h5",
+                            fix=f"rerun from the start: sootdem run {self.outdir}/deck.toml -o {self.outdir} "
+                                "--overwrite") from None
+        except OSError as err:
+            if not resume or disk_full(err):
+                raise
+            raise DeckError("the trajectory of the interrupted run is unreadable (truncated or damaged)",
+                            file=self.outdir / "trajectory.h5",
+                            fix=f"rerun from the start: sootdem run {self.outdir}/deck.toml -o {self.outdir} "
+                                "--overwrite") from None
+        try:
+            self.frames = FrameSeries(self.outdir, append=resume) if vtu_on else None
+        except (ValueError, ET.ParseError) as err:
+            raise DeckError(f"the frames of the interrupted run cannot be continued ({err})", file=self.outdir,
+                            fix=f"rerun from the start: sootdem run {self.outdir}/deck.toml -o {self.outdir} "
+                                "--overwrite") from None
         if resume:
             if self.traj is not None:
                 self.traj.truncate_after(sim.step)
@@ -241,10 +279,10 @@ class ModeRun:
                     break
                 if stop_signal.caught:
                     break
-            if stop_signal.caught:
-                self.stop_reason = stop_signal.caught
-                self.status = "interrupted"
-                self._save_checkpoint(sim)
+            # A signal that arrives as the chunk reaches a dump still gets that dump (and the checks due
+            # there) before the checkpoint: the resumed run starts after it and would never write it.
+            if stop_signal.caught and sim.step < target:
+                self._interrupted(sim, stop_signal)
                 return
             if self.stop_reason == "force record full":
                 break
@@ -259,7 +297,15 @@ class ModeRun:
                 self.stop_reason = reason
                 self.messages.append(f"stopped at t = {sim.time:.4e} s: {reason}")
                 break
+            if stop_signal.caught and sim.step < self.n_steps:
+                self._interrupted(sim, stop_signal)
+                return
         progress.update(sim.step, force=True)
+
+    def _interrupted(self, sim: Simulation, stop_signal: _StopSignal):
+        self.stop_reason = stop_signal.caught
+        self.status = "interrupted"
+        self._save_checkpoint(sim)
 
     # -- output --------------------------------------------------------------------------------------
     def _ledger(self, sim: Simulation) -> dict:
@@ -303,9 +349,13 @@ class ModeRun:
                               necks=necks, neck_data=neck_data, meshes=self.meshes(sim))
         self.n_frames += 1
 
-    def _close_writers(self):
+    def _close_writers(self, quiet: bool = False):
         if getattr(self, "traj", None) is not None:
-            self.traj.close()
+            try:
+                self.traj.close()
+            except OSError:
+                if not quiet:
+                    raise
             self.traj = None
         if getattr(self, "frames", None) is not None:
             close = getattr(self.frames, "close", None)
@@ -333,7 +383,7 @@ class ModeRun:
         steps = sim.step
         energies = self._ledger(sim) if sim is not None else {}
         outputs = sorted(str(f.relative_to(self.outdir)) for f in self.outdir.iterdir()
-                         if f.is_file() and f.name != "summary.json")
+                         if f.is_file() and f.name != "summary.json" and not f.name.startswith("."))
         return {
             "mode": self.mode, "variant": self.deck.variant, "deck": str(self.deck.path),
             "n_particles": sim.n, "n_steps": self.n_steps, "steps_done": steps, "dt": self.dt,
@@ -343,7 +393,8 @@ class ModeRun:
             "threads": sim.threads, "active_effects": self.scene.active_effects(),
             "counters": sim.counters(), "energies": energies,
             "energy_balance_error": energies.get("energy_balance_error"),
-            "results": self.results, "outputs": outputs, "sootdem_version": __version__, "rng_seed": self.seed,
+            "results": self.results, "outputs": outputs, "deck_sha256": deck_digest(self.deck.to_toml()),
+            "sootdem_version": __version__, "rng_seed": self.seed,
             "memory_bytes_per_particle": sim.state.memory_bytes() / max(sim.n, 1),
         }
 
@@ -371,14 +422,26 @@ class ModeRun:
         if not path.exists():
             raise DeckError("no checkpoint to resume from", file=path,
                             fix="a run writes checkpoint.h5 when it is interrupted or at output.checkpoint_every")
-        with h5py.File(path, "r") as h5:
-            arrays = {name: h5[name][()] for name in h5.keys()}
-            extra = json.loads(h5.attrs["extra"])
+        fix = f"rerun from the start: sootdem run {self.outdir}/deck.toml -o {self.outdir} --overwrite"
+        try:
+            with h5py.File(path, "r") as h5:
+                if h5.attrs.get("format") != "sootdem-checkpoint":
+                    raise ValueError("no sootdem-checkpoint format mark")
+                arrays = {name: h5[name][()] for name in h5.keys()}
+                extra = json.loads(h5.attrs["extra"])
+            for key in ("threads", "wall_time", "energy0", "energy_scale", "n_frames", "mode"):
+                extra[key]
+        except (OSError, KeyError, ValueError, TypeError):
+            raise DeckError("the checkpoint is not a readable sootdem checkpoint (truncated or damaged)",
+                            file=path, fix=fix) from None
         if int(extra["threads"]) != sim.threads:
             raise DeckError(f"the checkpoint was written with {extra['threads']} threads, this run has "
                             f"{sim.threads}", file=path, key="run.threads",
                             fix=f"resume with --set run.threads={extra['threads']} for a bit-identical result")
-        sim.restore(arrays)
+        try:
+            sim.restore(arrays)
+        except (KeyError, ValueError, IndexError) as err:
+            raise DeckError(f"the checkpoint does not fit this run's scene ({err})", file=path, fix=fix) from None
         sim.wall_time = float(extra["wall_time"])
         self.energy0 = extra["energy0"]
         self.energy_scale = extra["energy_scale"]

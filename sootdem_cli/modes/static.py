@@ -12,6 +12,7 @@ from sootdem_cli.analysis.morphology import coordination_number, radius_of_gyrat
 from sootdem_cli.io.aggregates import Aggregate, write_aggregate, write_neck_vtk
 from sootdem_cli.io.atomic import atomic_write_text
 from sootdem_cli.io.h5md import TrajectoryWriter
+from sootdem_cli.io.run_folder import begin_writing, deck_digest
 from sootdem_cli.io.vtu import FrameSeries
 from sootdem_cli.modes.driver import _jsonable
 
@@ -23,7 +24,7 @@ def write_prepared(deck, outdir, agg: Aggregate, results: dict, started: float, 
     The files and summary keys are those of a time-stepping run (docs/outputs.md), so that plots, sweeps
     and later decks treat a prepared aggregate like any other run folder.
     """
-    outdir.mkdir(parents=True, exist_ok=True)
+    begin_writing(outdir)
     r_part = float(deck.get("material", "r_part"))
     seed = int(deck.get("run", "rng_seed", 0) or 0)
     write_aggregate(outdir / "state_final.h5", agg, type="h5", r_part=r_part)
@@ -48,13 +49,15 @@ def write_prepared(deck, outdir, agg: Aggregate, results: dict, started: float, 
             frames.write(0, 0.0, agg.positions, agg.radii, ids=np.arange(agg.n), necks=necks, neck_data=neck_data)
     results = {"n_particles": agg.n, "radius_of_gyration_m": rg, "coordination_number": cn,
                "neck_count": int(len(necks)), **results}
-    outputs = sorted(f.name for f in outdir.iterdir() if f.is_file() and f.name != "summary.json")
+    outputs = sorted(f.name for f in outdir.iterdir()
+                     if f.is_file() and f.name != "summary.json" and not f.name.startswith("."))
     wall = time.perf_counter() - started
     summary = {"mode": mode, "variant": deck.variant, "deck": str(deck.path), "n_particles": agg.n, "n_steps": 0,
                "steps_done": 0, "dt": deck.get("run", "dt"), "t_end": 0.0, "status": "completed",
                "stop_reason": None, "message": "", "wall_time_s": wall, "particle_steps_per_s": None,
                "threads": 1, "active_effects": [], "counters": {}, "energies": {}, "energy_balance_error": None,
-               "results": results, "outputs": outputs, "sootdem_version": __version__, "rng_seed": seed}
+               "results": results, "outputs": outputs, "deck_sha256": deck_digest(deck.to_toml()),
+               "sootdem_version": __version__, "rng_seed": seed}
     summary = _jsonable(summary)
     atomic_write_text(outdir / "summary.json", json.dumps(summary, indent=2) + "\n")
     return summary
