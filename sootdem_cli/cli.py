@@ -161,7 +161,7 @@ def format_effects(deck) -> list[str]:
 
 @main.command("run")
 @_DECK_ARG
-@click.option("-o", "--outdir", type=click.Path(file_okay=False),
+@click.option("-o", "--outdir", type=click.Path(),
               help="Output folder (default: a folder named after the deck, next to it).")
 @set_option
 @click.option("--quiet", is_flag=True, help="No progress bar and no summary (for batch scripts).")
@@ -240,6 +240,7 @@ def check_cmd(deck_path: Path, overrides: tuple[str, ...]) -> None:
       sootdem check afm.toml --set run.dt=1e-13
     """
     from sootdem_cli.deck.derived import dt_warnings, format_report, stability_report
+    from sootdem_cli.deck.estimate import wall_time_estimate
     from sootdem_cli.deck.load import load_deck
 
     deck = load_deck(deck_path, overrides)
@@ -252,10 +253,15 @@ def check_cmd(deck_path: Path, overrides: tuple[str, ...]) -> None:
         click.echo(line)
     click.echo("")
     click.echo(format_tables(deck))
+    stepping = deck.get("run", "dt") is not None
     click.echo("derived:")
-    click.echo(format_report(stability_report(deck)))
+    if stepping:
+        click.echo(format_report(stability_report(deck)))
+        click.echo(f"  {wall_time_estimate(deck)}")
+    else:
+        click.echo(f"  no time steps: mode {deck.mode} prepares the aggregate without integrating time")
     notes = deck.warnings
-    warnings = dt_warnings(deck) if deck.get("run", "dt_check") != "off" else []
+    warnings = dt_warnings(deck) if stepping and deck.get("run", "dt_check") != "off" else []
     if notes or warnings:
         click.echo("")
     for line in notes:
@@ -378,6 +384,11 @@ def analyze_cmd(path: Path, frames, k0, gap, agg_type, r_part, as_json) -> None:
     from sootdem_cli.modes.driver import _jsonable
 
     source = _frame_source(path, agg_type, r_part)
+    n_frames = int(source.n_frames)
+    wrong = [k for k in frames if not -n_frames <= k < n_frames]
+    if wrong:
+        raise DeckError(f"frame {wrong[0]} is out of range: {path} has {n_frames} frame(s)", key="--frame",
+                        fix=f"give 0 to {n_frames - 1}, or -1 to {-n_frames} counting from the end")
     rows = analyze_frames(source, k0=k0, gap=gap, frames=list(frames) or None)
     if as_json:
         click.echo(json.dumps(_jsonable(rows), indent=2))
@@ -398,12 +409,20 @@ def _frame_source(path: Path, agg_type, r_part):
     if path.suffix in (".h5", ".hdf5"):
         import h5py
 
-        with h5py.File(path, "r") as h5:
-            is_traj = "h5md" in h5
+        try:
+            with h5py.File(path, "r", locking=False) as h5:
+                is_traj = "h5md" in h5
+        except OSError:
+            raise DeckError("is not a readable HDF5 file (truncated, damaged or not HDF5)", file=path,
+                            fix="give a trajectory.h5 or state file a sootdem run wrote") from None
         if is_traj:
             from sootdem_cli.io.h5md import TrajectoryReader
 
-            return TrajectoryReader(path)
+            try:
+                return TrajectoryReader(path)
+            except (OSError, ValueError) as exc:
+                raise DeckError(f"is not a readable trajectory ({_one_line(exc)})", file=path,
+                                fix="give a trajectory.h5 a sootdem run wrote") from None
     from sootdem_cli.analysis.base import ArrayFrames
     from sootdem_cli.io.aggregates import read_aggregate
 
@@ -425,7 +444,12 @@ def plot_cmd(outdir: Path, which) -> None:
     """
     from sootdem_cli.analysis.plots import make_plots
 
-    for path in make_plots(outdir, which=list(which) or None):
+    made = make_plots(outdir, which=list(which) or None)
+    if not made:
+        raise DeckError("no plot could be made: the folder holds no readable input for the plots asked for "
+                        "(see the warnings above)", file=outdir,
+                        fix="pass the output folder of a finished run, or choose plots with --only")
+    for path in made:
         click.echo(f"wrote {path}")
 
 

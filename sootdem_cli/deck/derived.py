@@ -50,6 +50,8 @@ def particle_inertia(r_part: float, rho: float) -> float:
 
 def n_steps(deck) -> int:
     """floor(t_tot / dt), forgiving the last bit of a quotient such as 5e-8 / 5e-14 = 999999.9999999999."""
+    if deck.get("run", "dt") is None or deck.get("run", "t_tot") is None:
+        return 0  # a mode without time steps (neck, tunable generate)
     return int(math.floor(deck.get("run", "t_tot") / deck.get("run", "dt") + 1e-9))
 
 
@@ -135,7 +137,7 @@ def dt_warnings(deck, max_fraction: float = 0.3) -> list[str]:
 def enforce_dt_check(deck, max_fraction: float = 0.3) -> list[str]:
     """The dt warnings, per run.dt_check: "off" -> none, "warn" -> returned, "error" -> DeckError."""
     policy = deck.get("run", "dt_check", "warn")
-    if policy == "off":
+    if policy == "off" or deck.get("run", "dt") is None:
         return []
     rep = stability_report(deck, max_fraction)
     # Beyond the stability limit the run can only produce garbage: refuse it whatever the policy.

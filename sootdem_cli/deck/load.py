@@ -69,7 +69,8 @@ class Deck:
 
     @property
     def n_steps(self) -> int:
-        return int(math.floor(self.tables["run"]["t_tot"] / self.tables["run"]["dt"]))
+        from sootdem_cli.deck.derived import n_steps
+        return n_steps(self)
 
     def to_dict(self) -> dict[str, Any]:
         from sootdem_cli.deck.resolved import resolved_dict
@@ -89,18 +90,31 @@ def _abs(path: str | os.PathLike) -> Path:
     return Path(os.path.abspath(path))
 
 
+def _toml_fix(detail: str) -> str:
+    """The fix for a TOML syntax error, from tomllib's message."""
+    if detail.startswith("Cannot overwrite a value"):
+        return "this key is set twice in its table: keep one of the two lines"
+    if detail.startswith("Cannot declare") and "twice" in detail:
+        return "this table is declared twice: merge the two [table] sections into one"
+    return "strings need quotes, tables [brackets], one key = value per line"
+
+
 def _read_toml(path: Path) -> dict[str, Any]:
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
+        data = path.read_bytes()
     except FileNotFoundError:
         raise DeckError("deck not found", file=path) from None
     except IsADirectoryError:
         raise DeckError("is a folder, not a deck", file=path) from None
     except OSError as exc:
         raise DeckError(f"unable to read the deck ({exc.strerror or exc})", file=path) from None
+    # Editors on Windows may start UTF-8 files with a byte-order mark, which TOML does not allow.
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
+    try:
+        return tomllib.loads(data.decode("utf-8"))
     except UnicodeDecodeError:
-        raise DeckError("the deck is not UTF-8 text", file=path) from None
+        raise DeckError("the deck is not UTF-8 text", file=path, fix="save the deck as UTF-8") from None
     except tomllib.TOMLDecodeError as exc:
         msg = str(exc)
         found = re.search(r"line (\d+)", msg)
@@ -108,8 +122,7 @@ def _read_toml(path: Path) -> dict[str, Any]:
         column = re.search(r"column (\d+)", msg)
         where = f" at column {column.group(1)}" if column else ""
         raise DeckError(f"malformed TOML: {detail}{where}", file=path,
-                        line=int(found.group(1)) if found else None,
-                        fix="strings need quotes, tables [brackets], one key = value per line") from None
+                        line=int(found.group(1)) if found else None, fix=_toml_fix(detail)) from None
 
 
 def _resolve_paths(data: dict[str, Any], base: Path) -> None:
@@ -135,7 +148,16 @@ def _merge(into: dict, into_origins: Origins, data: dict, data_origins: Origins)
     into_origins.update(data_origins)
 
 
-def _load_tree(path: Path, chain: list[Path], files: list[str]) -> tuple[dict, Origins]:
+# Deeper include chains than this are a mistake (a generated chain, a loop through links), not a deck.
+MAX_INCLUDE_DEPTH = 32
+
+
+def _load_tree(path: Path, chain: list[Path], files: list[str],
+               memo: dict[Path, tuple[dict, Origins]] | None = None) -> tuple[dict, Origins]:
+    # Each file is read and merged once, however often it is included: a "diamond" of includes stays linear.
+    memo = {} if memo is None else memo
+    if path in memo:
+        return memo[path]
     data = _read_toml(path)
     files.append(str(path))
     includes = data.pop("include", [])
@@ -153,13 +175,17 @@ def _load_tree(path: Path, chain: list[Path], files: list[str]) -> tuple[dict, O
             cycle = " -> ".join(p.name for p in [*chain, target])
             raise DeckError(f"include cycle: {cycle}", file=path, key="include", line=line,
                             fix="remove one of the includes")
+        if len(chain) >= MAX_INCLUDE_DEPTH:
+            raise DeckError(f"includes nest deeper than {MAX_INCLUDE_DEPTH} files (from {chain[0].name})",
+                            file=path, key="include", line=line,
+                            fix="include the common files from one deck instead of chaining them")
         if target.suffix.lower() == ".xml":
             raise DeckError(f"included file {name} is XML; includes must be TOML", file=path, key="include",
                             line=line, fix=f"convert it first: sootdem convert {name} -o {target.stem}.toml")
         if not target.is_file():
             raise DeckError(f"included file not found: {name}", file=path, key="include", line=line,
                             fix="paths in include are relative to the including deck")
-        sub, sub_origins = _load_tree(target, [*chain, target], files)
+        sub, sub_origins = _load_tree(target, [*chain, target], files, memo)
         _merge(merged, origins, sub, sub_origins)
     _resolve_paths(data, path.parent)
     own: Origins = {}
@@ -175,6 +201,7 @@ def _load_tree(path: Path, chain: list[Path], files: list[str]) -> tuple[dict, O
         if key[1] == "" and key in origins:
             own.pop(key)
     _merge(merged, origins, data, own)
+    memo[path] = (merged, origins)
     return merged, origins
 
 
@@ -284,11 +311,73 @@ def _where_is(name: str) -> str | None:
 
 
 def _closest(name: str, candidates: Iterable[str]) -> str | None:
-    close = difflib.get_close_matches(name, list(candidates), n=1, cutoff=0.6)
-    return close[0] if close else None
+    """The candidate meant by a misspelt name: one equal but for case first, then the closest spelling."""
+    candidates = [c for c in candidates if isinstance(c, str)]
+    if not isinstance(name, str):
+        return None
+    for candidate in candidates:
+        if candidate.lower() == name.lower():
+            return candidate
+    lowered = {c.lower(): c for c in candidates}
+    close = difflib.get_close_matches(name.lower(), list(lowered), n=1, cutoff=0.6)
+    return lowered[close[0]] if close else None
 
 
 # --- validation -----------------------------------------------------------------------------------------
+
+_STEPPING_KEYS = ("run.dt", "run.t_tot")
+
+
+def _static_mode(mode: str, tables: dict[str, dict[str, Any]]) -> bool:
+    """Modes that prepare an aggregate without integrating time need no dt and no t_tot."""
+    return mode == "neck" or (mode == "generate" and tables.get("generate", {}).get("method") == "tunable")
+
+
+# Files a run writes into its output folder, which a chained deck reads from there.
+_RUN_OUTPUTS = ("state_final.h5", "final.vtk", "necks_final.vtk", "trajectory.h5")
+
+
+def _missing_file_fix(value: str) -> str:
+    """For a run's output that does not exist yet, the deck to run first (its default output folder is
+    the deck's name next to it); otherwise how paths are resolved."""
+    path = Path(value)
+    if path.name in _RUN_OUTPUTS:
+        maker = path.parent.parent / f"{path.parent.name}.toml"
+        if maker.is_file():
+            return f"it is written by another deck: run `sootdem run {maker}` first"
+    return "paths are relative to the deck that declares them"
+
+
+class _TablesView:
+    """has/get over tables still being validated, for the derived numbers a fix text quotes."""
+
+    def __init__(self, tables: dict[str, dict[str, Any]]):
+        self.tables = tables
+
+    def has(self, table: str) -> bool:
+        return table in self.tables
+
+    def get(self, table: str, key: str, default: Any = None) -> Any:
+        return self.tables.get(table, {}).get(key, default)
+
+
+def _dt_fix(tables: dict[str, dict[str, Any]]) -> str:
+    """A time step of the right size: a tenth of the stiffest spring's critical step 2/omega."""
+    from sootdem_cli.deck.derived import _springs, particle_mass
+
+    view = _TablesView(tables)
+    try:
+        m = particle_mass(float(view.get("material", "r_part")), float(view.get("material", "rho")))
+        stiffest = max(((math.sqrt(c * float(view.get(t, k)) / m), f"{t}.{k}") for t, k, _g, _kind, c in
+                        _springs(view)), default=None)
+    except (TypeError, ValueError, ZeroDivisionError):
+        stiffest = None
+    if stiffest is None or stiffest[0] <= 0:
+        return "add dt = 5e-14 (s) to [run], the step of the published decks"
+    dt_crit = 2.0 / stiffest[0]
+    return (f"add dt = {float(f'{0.1 * dt_crit:.1g}'):g} (s) to [run]: a tenth of the critical step "
+            f"2/omega = {dt_crit:.3g} s of the stiffest spring, {stiffest[1]}")
+
 
 @dataclass
 class _Validator:
@@ -424,22 +513,33 @@ class _Validator:
         for tname, table in TABLES.items():
             if tname not in tables and mode in table.required_in and not table.effect:
                 tables[tname] = {}
+        static = _static_mode(mode, tables)
+        missing_dt = None
         for tname, values in tables.items():
             for p in TABLES[tname].params.values():
                 if p.name in values:
                     continue
                 if p.required:
+                    if static and p.key in _STEPPING_KEYS:
+                        continue  # no time steps: nothing to size
+                    if p.key == "run.dt":
+                        missing_dt = p  # its fix needs the springs, which the other tables fill in
+                        continue
                     raise self.error(f"missing required key `{p.name}`" +
                                      (f" (mode {mode} needs [{tname}])" if mode in TABLES[tname].required_in
                                       else ""), tname, p.name, self._required_fix(p, variant))
                 if p.default is not None:
                     values[p.name] = p.default
                     self.origins[(tname, p.name)] = (DEFAULT, None)
+        if missing_dt is not None:
+            raise self.error("missing required key `dt`", "run", "dt", _dt_fix(tables))
 
     @staticmethod
     def _required_fix(p: Param, variant: str | None) -> str:
         if p.key == "run.t_tot" and variant and variant.startswith("gui_"):
             return "GUI decks have no total time: pass --set run.t_tot=<seconds>"
+        if p.key == "run.t_tot":
+            return "add t_tot = <simulated seconds> to [run], e.g. t_tot = 5e-9 (1e5 steps of 5e-14 s)"
         example = {"real": "1.0", "int": "1", "str": '"..."', "path": '"file"', "bool": "true"}.get(p.type, "...")
         unit = f" ({p.unit})" if p.unit else ""
         return f"add {p.name} = {example}{unit} to [{p.table}]"
@@ -457,7 +557,11 @@ class _Validator:
     def cross_check(self, mode: str, variant: str | None, tables: dict[str, dict[str, Any]]) -> None:
         run, material = tables["run"], tables["material"]
         r_part = material["r_part"]
-        n_steps = int(math.floor(run["t_tot"] / run["dt"]))
+        if "dt" not in run or "t_tot" not in run:  # a mode without time steps (neck, tunable generate)
+            self.check_scene_tables(tables, r_part)
+            return
+        # As deck.derived.n_steps: 1e-11 / 5e-14 is 199.99999999999997, which is 200 steps.
+        n_steps = int(math.floor(run["t_tot"] / run["dt"] + 1e-9))
         if n_steps < 1:
             raise self.error(f"t_tot = {run['t_tot']:g} s is shorter than dt = {run['dt']:g} s", "run", "t_tot")
         if "dump_period" in run:
@@ -485,6 +589,10 @@ class _Validator:
             self.warnings.append(f"run.r_verlet = {run['r_verlet']:g} m is not above 2 r_part = {2 * r_part:g} m:"
                                  " touching primaries are never neighbours")
 
+        self.check_scene_tables(tables, r_part)
+
+    def check_scene_tables(self, tables: dict[str, dict[str, Any]], r_part: float) -> None:
+        run = tables["run"]
         if "aggregate" in tables:
             self.check_aggregate(tables["aggregate"])
         if "neck" in tables:
@@ -528,8 +636,7 @@ class _Validator:
         if not self.check_files:
             return
         if not os.path.exists(value):
-            raise self.error(f"file not found: {value}", table, key,
-                             "paths are relative to the deck that declares them")
+            raise self.error(f"file not found: {value}", table, key, _missing_file_fix(value))
         if os.path.isdir(value):
             raise self.error(f"is a folder, not a file: {value}", table, key)
 

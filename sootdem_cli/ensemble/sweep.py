@@ -46,6 +46,8 @@ __all__ = ["SweepSpec", "Run", "Sweep", "SEED_KEY", "AGGREGATE_KEY", "MANIFEST",
            "prepare", "default_sweepdir", "read_manifest", "run_dir"]
 
 SEED_KEY = "run.rng_seed"
+# More runs than this is a typo (n_seeds = 1e8), not a study: refused before anything is expanded.
+MAX_RUNS = 100_000
 AGGREGATE_KEY = "aggregate.path"
 MANIFEST = "sweep.json"
 FORMAT = "sootdem-sweep/1"
@@ -259,6 +261,12 @@ def load_sweep(path: str | os.PathLike) -> SweepSpec:
             raise _err(path, f"zip needs lists of one length, got {sizes}", "sweep", "mode",
                        'give every list as many values, use mode = "grid", or cross = [...] some keys')
 
+    total = _run_count(combine, vary, cross, seeds_crossed)
+    if total > MAX_RUNS:
+        sizes = " x ".join(f"{len(v)} {k}" for k, v in vary.items())
+        raise _err(path, f"the sweep would make {total} runs ({sizes}), more than the {MAX_RUNS} a sweep may "
+                   "make", "sweep", "mode", "vary fewer values, or split the study into several sweeps")
+
     scheduler = sweep.get("scheduler")
     if scheduler is not None and (not isinstance(scheduler, str) or not scheduler):
         raise _err(path, "scheduler must be an address string", "sweep", "scheduler",
@@ -267,6 +275,15 @@ def load_sweep(path: str | os.PathLike) -> SweepSpec:
     if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
         raise _err(path, f"jobs must be a whole number >= 1, got {jobs!r}", "sweep", "jobs")
     return SweepSpec(path, base_path, combine, vary, tuple(cross), seed_key, seeds_crossed, scheduler, jobs)
+
+
+def _run_count(combine: str, vary: dict, cross, seeds_crossed: bool) -> int:
+    """How many runs expand() will make, without making them."""
+    if combine == "grid":
+        return math.prod(len(v) for v in vary.values())
+    crossed = [k for k in vary if k in cross or (k == SEED_KEY and seeds_crossed)]
+    zipped = [len(v) for k, v in vary.items() if k not in crossed]
+    return (zipped[0] if zipped else 1) * math.prod(len(vary[k]) for k in crossed)
 
 
 def _abspath(folder: Path, value: str) -> str:
@@ -338,6 +355,9 @@ def _values(path: Path, key: str, spec: Any, param) -> list:
         num = spec["num"]
         if isinstance(num, bool) or not isinstance(num, int) or num < 1:
             raise _err(path, f"num must be a whole number >= 1, got {num!r}", "vary", key)
+        if num > MAX_RUNS:
+            raise _err(path, f"the range has {num} values, more than the {MAX_RUNS} runs a sweep may make",
+                       "vary", key, "use a smaller num")
         if log:
             if start <= 0 or stop <= 0:
                 raise _err(path, "a log range needs start and stop > 0", "vary", key)
@@ -402,8 +422,14 @@ def _seeds(path: Path, sweep: dict) -> list[int] | None:
     if "n_seeds" in sweep:
         n = sweep["n_seeds"]
         start = sweep.get("seed_start", 0)
+        if isinstance(n, float) and n.is_integer() and n >= 1:
+            raise _err(path, f"n_seeds must be a whole number written without exponent, got {n!r}", "sweep",
+                       "n_seeds", f"n_seeds = {int(n)}" if n <= MAX_RUNS else f"at most {MAX_RUNS} runs")
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise _err(path, f"n_seeds must be a whole number >= 1, got {n!r}", "sweep", "n_seeds")
+        if n > MAX_RUNS:
+            raise _err(path, f"n_seeds = {n} would make {n} runs, more than the {MAX_RUNS} a sweep may make",
+                       "sweep", "n_seeds", "use fewer seeds, or split the study into several sweeps")
         if isinstance(start, bool) or not isinstance(start, int) or start < 0:
             raise _err(path, f"seed_start must be a whole number >= 0, got {start!r}", "sweep", "seed_start")
         return list(range(start, start + n))

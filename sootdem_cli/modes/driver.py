@@ -181,7 +181,7 @@ class ModeRun:
         begin_writing(self.outdir)
         try:
             return self._write_run(sim, scene, resume)
-        except OSError as err:
+        except (OSError, RuntimeError) as err:  # h5py reports a failed flush as a RuntimeError
             if not disk_full(err):
                 raise
             # HDF5 and the atomic writers have already left every completed file intact; stop writing.
