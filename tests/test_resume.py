@@ -3,12 +3,18 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
 
 import h5py
 import numpy as np
 import pytest
 
 from sootdem_cli.deck.load import load_deck
+from sootdem_cli.engine.simulation import Simulation
 from sootdem_cli.errors import RunError
 from sootdem_cli.io.aggregates import Aggregate, write_aggregate
 from sootdem_cli.modes import driver, resume, run_deck
@@ -130,3 +136,91 @@ def test_resume_without_checkpoint_is_a_clear_error(tmp_path):
 
     with pytest.raises(DeckError, match="deck.toml"):
         resume(tmp_path)
+
+
+# --- real signals: SIGINT and SIGTERM through the run's own handler, SIGKILL of the process ---------------
+
+SIGNAL_DECK = DECK.replace("t_tot = 2e-10", "t_tot = 1e-10").replace("n_dumps = 8", "n_dumps = 10") + """
+[output]
+checkpoint_every = 3e-11
+"""
+
+
+@pytest.fixture(scope="module")
+def signal_case(tmp_path_factory):
+    """The deck (2000 steps, a frame every 200, a checkpoint every 600) and its uninterrupted trajectory."""
+    folder = tmp_path_factory.mktemp("signals")
+    agg = chain_with_branch(folder)
+    deck_path = folder / "deck.toml"
+    deck_path.write_text(SIGNAL_DECK.format(agg=agg))
+    whole = folder / "whole"
+    run_deck(load_deck(deck_path), whole, quiet=True)
+    return deck_path, whole
+
+
+def _same_trajectory(whole, part):
+    a, b = _datasets(whole / "trajectory.h5"), _datasets(part / "trajectory.h5")
+    assert a.keys() == b.keys()
+    steps = a["particles/primaries/position/step"]
+    assert len(steps) == 11 and np.array_equal(steps, b["particles/primaries/position/step"])
+    for name in a:  # every dataset, so every frame of each
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    frames = sorted(p.name for p in (part / "frames").iterdir())
+    assert frames == sorted(p.name for p in (whole / "frames").iterdir()) and len(frames) == 11
+    assert (part / "frames.pvd").read_text() == (whole / "frames.pvd").read_text()
+
+
+@pytest.mark.parametrize("signum, at_dump", [(signal.SIGINT, True), (signal.SIGTERM, False)],
+                         ids=["SIGINT-at-a-dump", "SIGTERM-between-dumps"])
+def test_signal_then_resume_equals_uninterrupted_frame_by_frame(tmp_path, monkeypatch, signal_case, signum,
+                                                                 at_dump):
+    deck_path, whole = signal_case
+    original = Simulation.run
+    sent = []
+
+    def run_then_signal(self, n):
+        done = original(self, n)
+        due = self.step == 1000 if at_dump else (self.step > 1000 and self.step % 200 != 0)
+        if due and not sent:
+            sent.append(self.step)
+            os.kill(os.getpid(), signum)  # the driver's handler turns it into a stop between chunks
+        return done
+
+    monkeypatch.setattr(Simulation, "run", run_then_signal)
+    monkeypatch.setattr(driver, "CHUNK_WALL_SECONDS", 1e-4)  # small chunks: the signal lands where asked
+    part = tmp_path / "part"
+    with pytest.raises(RunError, match=f"interrupted by {signal.Signals(signum).name}"):
+        run_deck(load_deck(deck_path), part, quiet=True)
+    monkeypatch.undo()
+    assert sent and json.loads((part / "summary.json").read_text())["status"] == "interrupted"
+    resume(part, quiet=True)
+    _same_trajectory(whole, part)
+
+
+def test_sigkill_then_resume_from_the_periodic_checkpoint(tmp_path, signal_case):
+    deck_path, whole = signal_case
+    part = tmp_path / "part"
+    script = tmp_path / "killed.py"
+    script.write_text(textwrap.dedent(f"""
+        import os, signal, sys
+        from sootdem_cli.engine.simulation import Simulation
+        from sootdem_cli.modes import driver
+        original = Simulation.run
+        def run(self, n):
+            done = original(self, n)
+            if self.step >= 1100:  # after the checkpoint at 600 and the frames at 800 and 1000
+                os.kill(os.getpid(), signal.SIGKILL)
+            return done
+        Simulation.run = run
+        driver.CHUNK_WALL_SECONDS = 1e-4
+        from sootdem_cli.cli import main
+        main(["run", {str(deck_path)!r}, "-o", {str(part)!r}, "--quiet"])
+    """))
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    with h5py.File(part / "checkpoint.h5", "r") as h5:
+        assert int(h5["_step"][()]) == 600
+    with h5py.File(part / "trajectory.h5", "r") as h5:  # frames past the checkpoint, which resume drops
+        assert h5["particles/primaries/position/step"][-1] >= 1000
+    resume(part, quiet=True)
+    _same_trajectory(whole, part)

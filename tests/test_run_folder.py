@@ -287,18 +287,18 @@ def test_full_disk_on_a_small_tmpfs(tmp_path, decks):
     probe = tmp_path / "probe.py"
     # After the run, inside the namespace (the tmpfs goes with it), check what a scientist would open.
     probe.write_text(textwrap.dedent(f"""
-        import h5py, sys
         from sootdem_cli.io.h5md import TrajectoryReader
         with TrajectoryReader({str(mnt / 'out' / 'trajectory.h5')!r}) as traj:
             print("frames", traj.n_frames, traj.frame(-1)["positions"].shape)
     """))
-    script = (f"mount -t tmpfs -o size=420k tmpfs {mnt} && "
+    # 10 MiB hold about 30 frames above the 8 MiB the guard keeps free; the run asks for 401.
+    script = (f"mount -t tmpfs -o size=10m tmpfs {mnt} && "
               f"{sys.executable} -m sootdem_cli run {restructure} -o {mnt / 'out'} --quiet "
-              f"--set run.n_dumps=40 --set run.t_tot=2e-10; echo rc=$?; {sys.executable} {probe}")
+              f"--set run.n_dumps=400 --set run.t_tot=2e-10; echo rc=$?; {sys.executable} {probe}")
     proc = subprocess.run(["unshare", "-rm", "sh", "-c", script], capture_output=True, text=True, timeout=300)
     assert "rc=1" in proc.stdout, (proc.stdout, proc.stderr)
     errors = [line for line in proc.stderr.splitlines() if line.startswith("error:")]
     assert len(errors) == 1 and "the disk is full" in errors[0] and str(mnt / "out") in errors[0]
     assert "HDF5" not in proc.stderr and "Traceback" not in proc.stderr
     frames = [line for line in proc.stdout.splitlines() if line.startswith("frames")]
-    assert frames and int(frames[0].split()[1]) >= 1, proc.stdout
+    assert frames and 1 <= int(frames[0].split()[1]) < 401, proc.stdout

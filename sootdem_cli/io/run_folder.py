@@ -31,7 +31,7 @@ from pathlib import Path
 from sootdem_cli.errors import DeckError
 
 __all__ = ["RunFolder", "begin_writing", "folder_state", "run_files_consistent", "LOCK_NAME", "SWEEP_MARKER",
-           "deck_digest", "output_error", "mark_run_folder", "disk_full", "disk_full_message"]
+           "deck_digest", "output_error", "mark_run_folder", "disk_full", "disk_full_message", "DiskGuard"]
 
 LOCK_NAME = ".sootdem.lock"
 # The sweep executor's "this run has started" marker (ensemble.executors): it outlives the run's own files.
@@ -324,6 +324,49 @@ def disk_full_message(outdir, step: int | None = None) -> str:
     return (f"the disk is full: {outdir} has {free} free; the run stopped{at}; every frame written before "
             "is readable and the last checkpoint (if any) is intact: free space, then rerun with --overwrite "
             "or resume")
+
+
+class DiskGuard:
+    """Stops a run before the disk is full rather than when it is.
+
+    HDF5 does not survive a failed write: the trajectory it was appending to becomes unreadable, its
+    handles fail again as they are freed, and the process can crash on exit. So before each output the
+    free space is compared with what outputs took so far (the largest drop of free space across one
+    output, times a safety factor, and at least MIN_FREE); too little, and the run stops with ENOSPC while
+    every file is still whole. The first output is not counted: it allocates the trajectory's datasets
+    (about 1.3 MiB for the observables' first chunks) once; MIN_FREE covers it.
+    """
+
+    MIN_FREE = 8 * 1024 * 1024
+    FACTOR = 4
+
+    def __init__(self, outdir):
+        self.outdir = Path(outdir)
+        self.largest = 0
+        self.outputs = 0
+        self._before: int | None = None
+
+    def _free(self) -> int | None:
+        try:
+            return shutil.disk_usage(self.outdir).free
+        except OSError:
+            return None
+
+    def before(self, extra: int = 0) -> None:
+        """Call before an output; ``extra``: bytes it needs beyond a frame (a checkpoint written beside the old)."""
+        free = self._free()
+        self._before = free
+        if free is None:
+            return
+        if free < self.MIN_FREE + self.FACTOR * self.largest + extra:
+            raise OSError(errno.ENOSPC, "No space left on device (stopped before writing)", str(self.outdir))
+
+    def after(self) -> None:
+        free = self._free()
+        if free is not None and self._before is not None and self.outputs > 0:
+            self.largest = max(self.largest, self._before - free)
+        self.outputs += 1
+        self._before = None
 
 
 def mark_run_folder(outdir) -> None:

@@ -32,7 +32,7 @@ from sootdem_cli.errors import DeckError, RunError
 from sootdem_cli.io.aggregates import Aggregate, write_aggregate, write_neck_vtk
 from sootdem_cli.io.atomic import atomic_path, atomic_write_text
 from sootdem_cli.io.h5md import TrajectoryWriter
-from sootdem_cli.io.run_folder import begin_writing, deck_digest, disk_full, disk_full_message
+from sootdem_cli.io.run_folder import DiskGuard, begin_writing, deck_digest, disk_full, disk_full_message
 from sootdem_cli.io.vtu import FrameSeries
 
 CHECKPOINT = "checkpoint.h5"
@@ -179,17 +179,20 @@ class ModeRun:
             self.prepare(sim)
         # Everything above may still refuse the run; from here on it writes (and clears an earlier run).
         begin_writing(self.outdir)
+        self.disk = DiskGuard(self.outdir)
         try:
             return self._write_run(sim, scene, resume)
         except (OSError, RuntimeError) as err:  # h5py reports a failed flush as a RuntimeError
             if not disk_full(err):
                 raise
-            # HDF5 and the atomic writers have already left every completed file intact; stop writing.
+            # Usually DiskGuard stopped the run before a write failed and every file is whole; after a failed
+            # HDF5 write the cleanup itself may fail, and must not hide the one line that matters.
             self.status = "failed"
-            self._close_writers(quiet=True)
             message = disk_full_message(self.outdir, sim.step)
             self.messages.append(message)
-            with contextlib.suppress(OSError):
+            with contextlib.suppress(Exception):
+                self._close_writers(quiet=True)
+            with contextlib.suppress(Exception):
                 self._write_summary(sim, final=True)
             raise RunError(message) from None
 
@@ -245,6 +248,7 @@ class ModeRun:
             self._write_summary(sim, final=False)
             raise RunError(f"run interrupted by {self.stop_reason} at step {sim.step}; everything up to it is "
                            f"saved: continue with `sootdem resume {self.outdir}`")
+        self.disk.before(extra=self._checkpoint_bytes())
         self.finish(sim)
         self._write_final_state(sim)
         summary = self._write_summary(sim, final=True)
@@ -324,6 +328,20 @@ class ModeRun:
         return e
 
     def _dump(self, sim: Simulation):
+        disk = getattr(self, "disk", None)
+        if disk is not None:
+            disk.before()
+        self._write_frame(sim)
+        if disk is not None:
+            disk.after()
+
+    def _checkpoint_bytes(self) -> int:
+        try:
+            return (self.outdir / CHECKPOINT).stat().st_size
+        except OSError:
+            return 0
+
+    def _write_frame(self, sim: Simulation):
         s = sim.state
         obs = self._ledger(sim)
         necks = sim.alive_necks()
@@ -408,6 +426,8 @@ class ModeRun:
         arrays = sim.checkpoint_arrays()
         extra = {"energy0": self.energy0, "energy_scale": self.energy_scale, "n_frames": self.n_frames,
                  "threads": sim.threads, "wall_time": sim.wall_time, "mode": self.extra_state()}
+        if getattr(self, "disk", None) is not None:
+            self.disk.before(extra=self._checkpoint_bytes())
         with atomic_path(self.outdir / CHECKPOINT) as tmp:
             with h5py.File(tmp, "w") as h5:
                 h5.attrs["format"] = "sootdem-checkpoint"
