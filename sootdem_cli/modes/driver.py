@@ -449,8 +449,10 @@ class ModeRun:
                     raise ValueError("no sootdem-checkpoint format mark")
                 arrays = {name: h5[name][()] for name in h5.keys()}
                 extra = json.loads(h5.attrs["extra"])
-            for key in ("threads", "wall_time", "energy0", "energy_scale", "n_frames", "mode"):
-                extra[key]
+            missing = [k for k in ("threads", "wall_time", "energy0", "energy_scale", "n_frames", "mode")
+                       if k not in extra]
+            if missing:
+                raise KeyError(missing[0])
         except (OSError, KeyError, ValueError, TypeError):
             raise DeckError("the checkpoint is not a readable sootdem checkpoint (truncated or damaged)",
                             file=path, fix=fix) from None
