@@ -253,7 +253,9 @@ class RunFolder:
         if self.resume:
             return
         for entry in list(self.outdir.iterdir()):
-            if entry.name in _KEEP:
+            # The deck is replaced atomically below, never removed first: a process killed in between (a
+            # sweep pool taking its workers down) must not leave a run folder without its deck.
+            if entry.name in _KEEP or (entry.name == "deck.toml" and self.deck_text is not None):
                 continue
             if entry.is_dir() and not entry.is_symlink():
                 shutil.rmtree(entry)
