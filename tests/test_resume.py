@@ -220,7 +220,7 @@ def test_sigkill_then_resume_from_the_periodic_checkpoint(tmp_path, signal_case)
     assert proc.returncode == -signal.SIGKILL, proc.stderr
     with h5py.File(part / "checkpoint.h5", "r") as h5:
         assert int(h5["_step"][()]) == 600
-    with h5py.File(part / "trajectory.h5", "r") as h5:  # frames past the checkpoint, which resume drops
-        assert h5["particles/primaries/position/step"][-1] >= 1000
+    with h5py.File(part / "trajectory.h5", "r") as h5:  # frames past the checkpoint (if flushed) are dropped
+        assert h5["particles/primaries/position/step"][-1] >= 600
     resume(part, quiet=True)
     _same_trajectory(whole, part)

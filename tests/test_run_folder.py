@@ -301,4 +301,6 @@ def test_full_disk_on_a_small_tmpfs(tmp_path, decks):
     assert len(errors) == 1 and "the disk is full" in errors[0] and str(mnt / "out") in errors[0]
     assert "HDF5" not in proc.stderr and "Traceback" not in proc.stderr
     frames = [line for line in proc.stdout.splitlines() if line.startswith("frames")]
-    assert frames and 1 <= int(frames[0].split()[1]) < 401, proc.stdout
+    # Where it stops depends on the frame size (nm positions since issue 17: all 401 frames fit, the final
+    # files did not); what matters is the clean stop with every written frame readable.
+    assert frames and 1 <= int(frames[0].split()[1]) <= 401, proc.stdout
