@@ -208,6 +208,10 @@ class ModeRun:
     def build_scene(self):
         raise NotImplementedError
 
+    def make_simulation(self, scene, threads: int) -> Simulation:
+        """The simulation the driver steps (a mode that steps a companion with it returns a subclass)."""
+        return Simulation(scene, threads=threads)
+
     def prepare(self, sim: Simulation):
         """Called once, after the simulation exists and before frame 0 (not on resume)."""
 
@@ -271,7 +275,7 @@ class ModeRun:
             log.say("compiling the engine once for this machine, about a minute")
         self.timings["setup_s"] += time.perf_counter() - started
         t0 = time.perf_counter()
-        self.sim = sim = Simulation(scene, threads=threads)
+        self.sim = sim = self.make_simulation(scene, threads)
         self.timings["compile_s"] = sim.load_time_loop() + (time.perf_counter() - t0 if cold else 0.0)
         if cold:
             log.say(f"compiled in {time.perf_counter() - t0:.0f} s (cached for the next runs)")
