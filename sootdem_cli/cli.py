@@ -163,15 +163,18 @@ def format_effects(deck) -> list[str]:
 
 @main.command("run")
 @_DECK_ARG
-@click.option("-o", "--outdir", type=click.Path(file_okay=False, path_type=Path),
+@click.option("-o", "--outdir", type=click.Path(),
               help="Output folder (default: a folder named after the deck, next to it).")
 @set_option
 @click.option("--quiet", is_flag=True, help="No progress bar and no summary (for batch scripts).")
+@click.option("--overwrite", is_flag=True, help="Replace the finished (or resumable) run in OUTDIR; its files "
+              "are removed once the new run has passed its checks.")
 @handle_errors
-def run_cmd(deck_path: Path, outdir: Path | None, overrides: tuple[str, ...], quiet: bool) -> None:
+def run_cmd(deck_path: Path, outdir: str | None, overrides: tuple[str, ...], quiet: bool, overwrite: bool) -> None:
     """Run the simulation described by DECK.
 
-    The resolved deck (every default filled in) is written to OUTDIR/deck.toml first.
+    The resolved deck (every default filled in) is written to OUTDIR/deck.toml first. A folder that holds
+    a finished run is refused unless --overwrite; one run at a time writes to a folder.
 
     \b
     Example:
@@ -182,10 +185,13 @@ def run_cmd(deck_path: Path, outdir: Path | None, overrides: tuple[str, ...], qu
     deck = load_deck(deck_path, overrides)
     if not quiet:
         _warn(deck.warnings, "note")
+    if outdir is not None and not outdir.strip():
+        raise DeckError("empty folder name", key="--outdir", fix="give the output folder, e.g. -o out/run1")
 
     from sootdem_cli.modes import run_in_folder
 
-    summary, outdir = run_in_folder(deck, outdir, quiet=quiet, argv=list(sys.argv))
+    summary, outdir = run_in_folder(deck, None if outdir is None else Path(outdir), quiet=quiet,
+                                    argv=list(sys.argv), overwrite=overwrite)
     if not quiet:
         _print_run_summary(summary, outdir)
 
@@ -246,6 +252,7 @@ def check_cmd(deck_path: Path, overrides: tuple[str, ...]) -> None:
       sootdem check afm.toml --set run.dt=1e-13
     """
     from sootdem_cli.deck.derived import format_report, mts_warnings, stability_report
+    from sootdem_cli.deck.estimate import wall_time_estimate
     from sootdem_cli.deck.load import load_deck
     from sootdem_cli.modes import run_scene
     from sootdem_cli.scene.checks import check_time_step, time_step_limits
@@ -260,11 +267,16 @@ def check_cmd(deck_path: Path, overrides: tuple[str, ...]) -> None:
         click.echo(line)
     click.echo("")
     click.echo(format_tables(deck))
+    stepping = deck.get("run", "dt") is not None
     click.echo("derived:")
-    click.echo(format_report(stability_report(deck)))
-    # The same verdict `sootdem run` gives: the scene it would build, judged by the same function.
-    scene = run_scene(deck)
     warnings = []
+    if stepping:
+        click.echo(format_report(stability_report(deck)))
+        click.echo(f"  {wall_time_estimate(deck)}")
+    else:
+        click.echo(f"  no time steps: mode {deck.mode} prepares the aggregate without integrating time")
+    # The same verdict `sootdem run` gives: the scene it would build, judged by the same function.
+    scene = run_scene(deck) if stepping else None
     if scene is not None and scene.n > 0:
         limits = time_step_limits(scene)
         click.echo("")
@@ -273,7 +285,7 @@ def check_cmd(deck_path: Path, overrides: tuple[str, ...]) -> None:
             click.echo(f"  {line}")
         warnings = check_time_step(scene, deck.get("run", "dt_check", "warn"),
                                    file=deck.source("run", "dt") or deck.path, limits=limits)
-    if deck.get("run", "dt_check", "warn") != "off":
+    if stepping and deck.get("run", "dt_check", "warn") != "off":
         warnings += mts_warnings(deck)
     notes = deck.warnings
     if notes or warnings:
@@ -403,6 +415,11 @@ def analyze_cmd(path: Path, frames, k0, gap, agg_type, r_part, as_json) -> None:
     from sootdem_cli.units import format_value, unit_of
 
     source = _frame_source(path, agg_type, r_part)
+    n_frames = int(source.n_frames)
+    wrong = [k for k in frames if not -n_frames <= k < n_frames]
+    if wrong:
+        raise DeckError(f"frame {wrong[0]} is out of range: {path} has {n_frames} frame(s)", key="--frame",
+                        fix=f"give 0 to {n_frames - 1}, or -1 to {-n_frames} counting from the end")
     rows = analyze_frames(source, k0=k0, gap=gap, frames=list(frames) or None)
     if as_json:
         click.echo(json.dumps(_jsonable(rows), indent=2))
@@ -425,12 +442,20 @@ def _frame_source(path: Path, agg_type, r_part):
     if path.suffix in (".h5", ".hdf5"):
         import h5py
 
-        with h5py.File(path, "r") as h5:
-            is_traj = "h5md" in h5
+        try:
+            with h5py.File(path, "r", locking=False) as h5:
+                is_traj = "h5md" in h5
+        except OSError:
+            raise DeckError("is not a readable HDF5 file (truncated, damaged or not HDF5)", file=path,
+                            fix="give a trajectory.h5 or state file a sootdem run wrote") from None
         if is_traj:
             from sootdem_cli.io.h5md import TrajectoryReader
 
-            return TrajectoryReader(path)
+            try:
+                return TrajectoryReader(path)
+            except (OSError, ValueError) as exc:
+                raise DeckError(f"is not a readable trajectory ({_one_line(exc)})", file=path,
+                                fix="give a trajectory.h5 a sootdem run wrote") from None
     from sootdem_cli.analysis.base import ArrayFrames
     from sootdem_cli.io.aggregates import read_aggregate
 
@@ -465,7 +490,12 @@ def plot_cmd(outdir: Path, which) -> None:
         return
     from sootdem_cli.analysis.plots import make_plots
 
-    for path in make_plots(outdir, which=list(which) or None):
+    made = make_plots(outdir, which=list(which) or None)
+    if not made:
+        raise DeckError("no plot could be made: the folder holds no readable input for the plots asked for "
+                        "(see the warnings above)", file=outdir,
+                        fix="pass the output folder of a finished run, or choose plots with --only")
+    for path in made:
         click.echo(f"wrote {path}")
 
 

@@ -51,6 +51,8 @@ def particle_inertia(r_part: float, rho: float) -> float:
 
 def n_steps(deck) -> int:
     """floor(t_tot / dt), forgiving the last bit of a quotient such as 5e-8 / 5e-14 = 999999.9999999999."""
+    if deck.get("run", "dt") is None or deck.get("run", "t_tot") is None:
+        return 0  # a mode without time steps (neck, tunable generate)
     return int(math.floor(deck.get("run", "t_tot") / deck.get("run", "dt") + 1e-9))
 
 
@@ -131,7 +133,7 @@ def enforce_dt_check(deck, max_fraction: float = 0.3) -> list[str]:
     from sootdem_cli.scene.checks import check_time_step
 
     policy = deck.get("run", "dt_check", "warn")
-    if policy == "off":
+    if policy == "off" or deck.get("run", "dt") is None:
         return []
     found = []
     for probe in pair_probes(deck):

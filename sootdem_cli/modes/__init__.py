@@ -35,30 +35,39 @@ def run_scene(deck):
     return run(deck, Path(deck.path).parent, quiet=True).build_scene()
 
 
-def run_deck(deck, outdir: Path, quiet: bool = False, argv: list[str] | None = None, resume: bool = False) -> dict:
+def run_deck(deck, outdir: Path, quiet: bool = False, argv: list[str] | None = None, resume: bool = False,
+             overwrite: bool = False) -> dict:
+    """Run ``deck`` into ``outdir`` under the folder's lock (io.run_folder: a finished run there is refused
+    unless ``overwrite``; a run refused before its first write leaves the folder as it was)."""
+    from sootdem_cli.io.run_folder import RunFolder
+
     # The time step is judged once, by the driver, on the scene it builds (scene/checks.py).
     module = _mode_module(deck.mode)
     runner = getattr(module, "run", None)
     if runner is None:
         raise DeckError(f"mode '{deck.mode}' is not available in this version of sootdem",
                         file=deck.path, key="mode", fix="use one of: " + ", ".join(MODE_NAMES))
-    return runner(deck, Path(outdir), quiet=quiet, argv=argv or [], resume=resume)
+    folder = RunFolder(outdir, overwrite=overwrite, resume=resume,
+                       deck_text=None if resume else deck.to_toml()).acquire()
+    try:
+        summary = runner(deck, Path(outdir), quiet=quiet, argv=argv or [], resume=resume)
+    except BaseException:
+        folder.release(discard=True)
+        raise
+    folder.release()
+    return summary
 
 
 def run_in_folder(deck, outdir: Path | None = None, *, quiet: bool = False,
-                  argv: list[str] | None = None) -> tuple[dict, Path]:
+                  argv: list[str] | None = None, overwrite: bool = False) -> tuple[dict, Path]:
     """What ``sootdem run`` does with a loaded deck, for the CLI and the Python API alike.
 
-    Picks the output folder (default: a folder named after the deck, next to it), writes the resolved deck
-    to OUTDIR/deck.toml, runs (the driver judges the time step on the scene it builds), and returns
-    ``(summary, outdir)``.
+    Picks the output folder (default: a folder named after the deck, next to it) and runs into it; run_deck
+    writes the resolved deck to OUTDIR/deck.toml once the run has passed its checks (the driver judges the
+    time step on the scene it builds). Returns ``(summary, outdir)``.
     """
-    from sootdem_cli.io.atomic import atomic_write_text
-
     outdir = Path(outdir) if outdir is not None else deck.path.parent / deck.path.stem
-    outdir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(outdir / "deck.toml", deck.to_toml())
-    return run_deck(deck, outdir, quiet=quiet, argv=argv), outdir
+    return run_deck(deck, outdir, quiet=quiet, argv=argv, overwrite=overwrite), outdir
 
 
 def resume(outdir: Path, quiet: bool = False, argv: list[str] | None = None) -> dict:
@@ -67,6 +76,9 @@ def resume(outdir: Path, quiet: bool = False, argv: list[str] | None = None) -> 
 
     outdir = Path(outdir)
     deck_path = outdir / "deck.toml"
+    if outdir.exists() and not outdir.is_dir():
+        raise DeckError("is a file, not a run's output folder", file=outdir,
+                        fix="give the folder a run wrote with `sootdem run DECK -o OUTDIR`")
     if not deck_path.exists():
         raise DeckError("not a sootdem output folder (no deck.toml)", file=outdir,
                         fix="give the folder a run wrote with `sootdem run DECK -o OUTDIR`")

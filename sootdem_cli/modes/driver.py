@@ -12,12 +12,14 @@ continues from it and produces the trajectory an uninterrupted run would have wr
 
 from __future__ import annotations
 
+import contextlib
 import contextvars
 import json
 import math
 import signal
 import sys
 import time
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import h5py
@@ -31,6 +33,7 @@ from sootdem_cli.errors import DeckError, RunError
 from sootdem_cli.io.aggregates import Aggregate, write_aggregate, write_neck_vtk
 from sootdem_cli.io.atomic import atomic_path, atomic_write_text
 from sootdem_cli.io.h5md import TrajectoryWriter, link_h5md_name
+from sootdem_cli.io.run_folder import DiskGuard, begin_writing, deck_digest, disk_full, disk_full_message
 from sootdem_cli.io.vtu import FrameSeries
 from sootdem_cli.units import summary_units
 
@@ -65,6 +68,19 @@ class RunLog:
         self.last_line = self.t0
         self.bar_open = False
         self.file = open(path, "a", encoding="utf-8") if path is not None else None
+        self._held: list[str] | None = None
+
+    def hold(self):
+        """Keep log lines in memory until attach(): the run may still be refused and must write nothing."""
+        self._held = []
+
+    def attach(self, path: Path):
+        """Open run.log (once the run owns its folder) and write the lines said so far."""
+        self.file = open(path, "a", encoding="utf-8")
+        for line in self._held or []:
+            self.file.write(line)
+        self.file.flush()
+        self._held = None
 
     def say(self, text: str, stderr: bool = True):
         """One line to run.log (time-stamped) and, unless quiet, to stderr."""
@@ -72,9 +88,12 @@ class RunLog:
             self._end_bar()
             sys.stderr.write(text + "\n")
             sys.stderr.flush()
+        line = time.strftime("%Y-%m-%d %H:%M:%S ") + text + "\n"
         if self.file is not None:
-            self.file.write(time.strftime("%Y-%m-%d %H:%M:%S ") + text + "\n")
+            self.file.write(line)
             self.file.flush()
+        elif self._held is not None:
+            self._held.append(line)
 
     def status(self, step: int, energy_error: float | None) -> str:
         now = time.perf_counter()
@@ -226,8 +245,8 @@ class ModeRun:
     # -- the run -------------------------------------------------------------------------------------
     def run(self, resume: bool = False) -> dict:
         started = time.perf_counter()
-        self.outdir.mkdir(parents=True, exist_ok=True)
-        self.log = RunLog(self.quiet, self.n_steps, self.dt, self.outdir / "run.log", before_line=self._flush_outputs)
+        self.log = RunLog(self.quiet, self.n_steps, self.dt, None, before_line=self._flush_outputs)
+        self.log.hold()
         try:
             return self._run(resume, started)
         except DeckError as err:
@@ -269,20 +288,60 @@ class ModeRun:
             self._load_checkpoint(sim)
         else:
             self.prepare(sim)
+        # Everything above may still refuse the run; from here on it writes (and clears an earlier run).
+        begin_writing(self.outdir)
+        self.log.attach(self.outdir / "run.log")
+        self.disk = DiskGuard(self.outdir)
+        try:
+            return self._write_run(sim, scene, resume, t0)
+        except (OSError, RuntimeError) as err:  # h5py reports a failed flush as a RuntimeError
+            if not disk_full(err):
+                raise
+            # Usually DiskGuard stopped the run before a write failed and every file is whole; after a failed
+            # HDF5 write the cleanup itself may fail, and must not hide the one line that matters.
+            self.status = "failed"
+            message = disk_full_message(self.outdir, sim.step)
+            self.messages.append(message)
+            with contextlib.suppress(Exception):
+                self._close_writers(quiet=True)
+            with contextlib.suppress(Exception):
+                self._write_summary(sim, final=True)
+            raise RunError(message) from None
+
+    def _write_run(self, sim: Simulation, scene, resume: bool, t0: float) -> dict:
+        log = self.log
         command = " ".join(self.argv) if self.argv else "sootdem"
         h5_on = bool(self.deck.get("output", "h5", True))
         vtu_on = bool(self.deck.get("output", "vtu", True))
-        self.traj = (TrajectoryWriter(self.outdir / "trajectory.h5", scene.n, parameters_toml=self.deck.to_toml(),
-                                      version=__version__, seed=self.seed, command_line=command,
-                                      neck_capacity=max(len(scene.necks), 1), append=resume,
-                                      flush_every_s=RunLog.LINE_EVERY_S)
-                     if h5_on else None)
+        try:
+            self.traj = (TrajectoryWriter(self.outdir / "trajectory.h5", scene.n,
+                                          parameters_toml=self.deck.to_toml(), version=__version__, seed=self.seed,
+                                          command_line=command, neck_capacity=max(len(scene.necks), 1),
+                                          append=resume, flush_every_s=RunLog.LINE_EVERY_S)
+                         if h5_on else None)
+        except (ValueError, FileNotFoundError) as err:
+            raise DeckError(f"the trajectory of the interrupted run cannot be continued ({err})",
+                            file=self.outdir / "trajectory.h5",
+                            fix=f"rerun from the start: sootdem run {self.outdir}/deck.toml -o {self.outdir} "
+                                "--overwrite") from None
+        except OSError as err:
+            if not resume or disk_full(err):
+                raise
+            raise DeckError("the trajectory of the interrupted run is unreadable (truncated or damaged)",
+                            file=self.outdir / "trajectory.h5",
+                            fix=f"rerun from the start: sootdem run {self.outdir}/deck.toml -o {self.outdir} "
+                                "--overwrite") from None
         if self.traj is not None:
             link_h5md_name(self.traj.path)
             if not resume:
                 report = getattr(self, "neck_report", None) or {}
                 self.traj.set_necks_inserted(int(report.get("necks_initial", len(scene.necks))))
-        self.frames = FrameSeries(self.outdir, append=resume) if vtu_on else None
+        try:
+            self.frames = FrameSeries(self.outdir, append=resume) if vtu_on else None
+        except (ValueError, ET.ParseError) as err:
+            raise DeckError(f"the frames of the interrupted run cannot be continued ({err})", file=self.outdir,
+                            fix=f"rerun from the start: sootdem run {self.outdir}/deck.toml -o {self.outdir} "
+                                "--overwrite") from None
         if resume:
             if self.traj is not None:
                 self.traj.truncate_after(sim.step)
@@ -309,6 +368,7 @@ class ModeRun:
             log.say(f"interrupted by {self.stop_reason} at step {sim.step}", stderr=False)
             raise RunError(f"run interrupted by {self.stop_reason} at step {sim.step}; everything up to it is "
                            f"saved: continue with `sootdem resume {self.outdir}`")
+        self.disk.before(extra=self._checkpoint_bytes())
         t0 = time.perf_counter()
         self.finish(sim)
         self._write_final_state(sim)
@@ -349,10 +409,10 @@ class ModeRun:
                     break
                 if stop_signal.caught:
                     break
-            if stop_signal.caught:
-                self.stop_reason = stop_signal.caught
-                self.status = "interrupted"
-                self._save_checkpoint(sim)
+            # A signal that arrives as the chunk reaches a dump still gets that dump (and the checks due
+            # there) before the checkpoint: the resumed run starts after it and would never write it.
+            if stop_signal.caught and sim.step < target:
+                self._interrupted(sim, stop_signal)
                 return
             if self.stop_reason == "force record full":
                 break
@@ -367,7 +427,15 @@ class ModeRun:
                 self.stop_reason = reason
                 self.messages.append(f"stopped at t = {sim.time:.4e} s: {reason}")
                 break
+            if stop_signal.caught and sim.step < self.n_steps:
+                self._interrupted(sim, stop_signal)
+                return
         log.update(sim.step, self._energy_error(), force=True)
+
+    def _interrupted(self, sim: Simulation, stop_signal: _StopSignal):
+        self.stop_reason = stop_signal.caught
+        self.status = "interrupted"
+        self._save_checkpoint(sim)
 
     # -- output --------------------------------------------------------------------------------------
     def _energy_error(self):
@@ -390,6 +458,20 @@ class ModeRun:
         return e
 
     def _dump(self, sim: Simulation):
+        disk = getattr(self, "disk", None)
+        if disk is not None:
+            disk.before()
+        self._write_frame(sim)
+        if disk is not None:
+            disk.after()
+
+    def _checkpoint_bytes(self) -> int:
+        try:
+            return (self.outdir / CHECKPOINT).stat().st_size
+        except OSError:
+            return 0
+
+    def _write_frame(self, sim: Simulation):
         t0 = time.perf_counter()
         s = sim.state
         obs = self._ledger(sim)
@@ -429,10 +511,14 @@ class ModeRun:
             self.traj.flush()
             self.timings["dumps_s"] += time.perf_counter() - t0
 
-    def _close_writers(self):
+    def _close_writers(self, quiet: bool = False):
         if getattr(self, "traj", None) is not None:
             t0 = time.perf_counter()
-            self.traj.close()
+            try:
+                self.traj.close()
+            except OSError:
+                if not quiet:
+                    raise
             self.timings["dumps_s"] += time.perf_counter() - t0
             self.traj = None
         if getattr(self, "frames", None) is not None:
@@ -468,7 +554,7 @@ class ModeRun:
         timings = dict(self.timings, stepping_s=wall - getattr(self, "stepping_before", 0.0))
         energies = self._ledger(sim) if sim is not None else {}
         outputs = sorted(str(f.relative_to(self.outdir)) for f in self.outdir.iterdir()
-                         if f.is_file() and f.name != "summary.json")
+                         if f.is_file() and f.name != "summary.json" and not f.name.startswith("."))
         return {
             "mode": self.mode, "variant": self.deck.variant, "deck": str(self.deck.path),
             "n_particles": sim.n, "n_steps": self.n_steps, "steps_done": steps, "dt": self.dt,
@@ -479,7 +565,8 @@ class ModeRun:
             "threads": sim.threads, "active_effects": self.scene.active_effects(),
             "counters": sim.counters(), "energies": energies,
             "energy_balance_error": energies.get("energy_balance_error"),
-            "results": self.results, "outputs": outputs, "sootdem_version": __version__, "rng_seed": self.seed,
+            "results": self.results, "outputs": outputs, "deck_sha256": deck_digest(self.deck.to_toml()),
+            "sootdem_version": __version__, "rng_seed": self.seed,
             "memory_bytes_per_particle": sim.state.memory_bytes() / max(sim.n, 1),
         }
 
@@ -494,6 +581,8 @@ class ModeRun:
         arrays = sim.checkpoint_arrays()
         extra = {"energy0": self.energy0, "energy_scale": self.energy_scale, "n_frames": self.n_frames,
                  "threads": sim.threads, "wall_time": sim.wall_time, "mode": self.extra_state()}
+        if getattr(self, "disk", None) is not None:
+            self.disk.before(extra=self._checkpoint_bytes())
         with atomic_path(self.outdir / CHECKPOINT) as tmp:
             with h5py.File(tmp, "w") as h5:
                 h5.attrs["format"] = "sootdem-checkpoint"
@@ -508,14 +597,28 @@ class ModeRun:
         if not path.exists():
             raise DeckError("no checkpoint to resume from", file=path,
                             fix="a run writes checkpoint.h5 when it is interrupted or at output.checkpoint_every")
-        with h5py.File(path, "r") as h5:
-            arrays = {name: h5[name][()] for name in h5.keys()}
-            extra = json.loads(h5.attrs["extra"])
+        fix = f"rerun from the start: sootdem run {self.outdir}/deck.toml -o {self.outdir} --overwrite"
+        try:
+            with h5py.File(path, "r") as h5:
+                if h5.attrs.get("format") != "sootdem-checkpoint":
+                    raise ValueError("no sootdem-checkpoint format mark")
+                arrays = {name: h5[name][()] for name in h5.keys()}
+                extra = json.loads(h5.attrs["extra"])
+            missing = [k for k in ("threads", "wall_time", "energy0", "energy_scale", "n_frames", "mode")
+                       if k not in extra]
+            if missing:
+                raise KeyError(missing[0])
+        except (OSError, KeyError, ValueError, TypeError):
+            raise DeckError("the checkpoint is not a readable sootdem checkpoint (truncated or damaged)",
+                            file=path, fix=fix) from None
         if int(extra["threads"]) != sim.threads:
             raise DeckError(f"the checkpoint was written with {extra['threads']} threads, this run has "
                             f"{sim.threads}", file=path, key="run.threads",
                             fix=f"resume with --set run.threads={extra['threads']} for a bit-identical result")
-        sim.restore(arrays)
+        try:
+            sim.restore(arrays)
+        except (KeyError, ValueError, IndexError) as err:
+            raise DeckError(f"the checkpoint does not fit this run's scene ({err})", file=path, fix=fix) from None
         sim.wall_time = float(extra["wall_time"])
         self.energy0 = extra["energy0"]
         self.energy_scale = extra["energy_scale"]
