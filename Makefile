@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/sootdem run inputs/restructure_example.toml -o out/restructure_example
+	$(BIN)/sootdem run inputs/restructure_example.toml -o out/restructure_example --overwrite
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
