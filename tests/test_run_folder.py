@@ -9,10 +9,8 @@ import shutil
 import subprocess
 import sys
 import textwrap
-import time
 
 import h5py
-import numpy as np
 import pytest
 from click.testing import CliRunner
 

@@ -19,8 +19,6 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from sootdem_cli.errors import DeckError
-
 _PAIR = {"n": ("pair normal", 2.0), "t": ("pair sliding", 7.0), "r": ("pair rolling", 5.0),
          "o": ("pair torsion", 5.0)}
 _WALL = {"n": ("wall normal", 1.0), "t": ("wall sliding", 3.5), "r": ("wall rolling", 2.5),
@@ -192,15 +190,3 @@ def format_report(rep: dict[str, Any]) -> str:
     lines.append("  (one spring between two primaries; the time-step verdict below is for the aggregate, whose "
                  "primaries hold several)")
     return "\n".join(lines)
-
-
-# Engine speed on one thread, particle-steps per second: the restructuring example (150 primaries, contact,
-# necks, van der Waals, coating) measured by `make bench` on this project's 2-core machine on 2026-12-15
-# (README, Performance). Decks with fewer effects run faster (deposition 9.04 M), so estimates err long.
-MEASURED_PARTICLE_STEPS_PER_S = 6.29e6
-
-
-def estimated_stepping_seconds(n_particles: int, steps: int) -> float:
-    """Wall time the time loop should take for n_particles over steps, at the measured engine speed (the
-    whole process adds start-up, set-up and output, see benchmarks/end_to_end.py)."""
-    return float(n_particles) * float(steps) / MEASURED_PARTICLE_STEPS_PER_S

@@ -12,7 +12,7 @@ import os
 import sys
 
 from paraview.simple import (CreateRenderView, ExtractSurface, Glyph, LegacyVTKReader, PVDReader, ResetCamera,
-                             SaveScreenshot, Show, Tube, UpdatePipeline, servermanager)
+                             SaveScreenshot, Show, Tube, servermanager)
 
 outdir, png = sys.argv[1], sys.argv[2]
 
