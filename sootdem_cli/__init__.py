@@ -48,3 +48,8 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 # the time loop and lets them sleep when it ends: 10^4 primaries on 2 threads 4.88 -> 9.06 M particle-steps/s,
 # 10^5 5.99 -> 8.13 M; with a CPU hog on the other core, 4.69 (passive) against 4.56 M (no collapse).
 os.environ.setdefault("GOMP_SPINCOUNT", "1000000")
+# numpy's linear algebra here is small (the time-step check's Lanczos, 3 x 3 rotations): OpenBLAS's thread pool
+# only wakes threads that compete for the shared cores, which made a 40 x 40 eigh take 23 ms instead of 0.25 ms
+# and the check of a 150-primary scene 140-270 ms instead of 35-52 ms (2-core machine under load, 2026-12-18).
+# Set before numpy is imported; a process that imported numpy first keeps its own setting.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")

@@ -6,7 +6,7 @@ A room is a folder of the package (deck, scene, engine with its kernels, ...) or
 Layers, lowest first; a module may import its own room and any lower layer, never a higher one or another
 room of its own layer (docs/architecture.md draws the same picture):
 
-    0  sootdem_cli (the package: version, numba cache), errors
+    0  sootdem_cli (the package: version, numba cache), errors, pairs (pair search, components: numpy only)
     1  io (file formats), engine (compiled physics), exits (errors -> one line and an exit status)
     2  units (SI units of every output; reads the H5MD units table of io)
     3  deck (schema, loading, derived numbers)
@@ -26,7 +26,7 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "sootdem_cli"
 LAYERS = [
-    ("", "errors"),
+    ("", "errors", "pairs"),
     ("io", "engine", "exits"),
     ("units",),
     ("deck",),

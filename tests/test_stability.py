@@ -160,3 +160,51 @@ def test_refusal_names_the_limit_and_the_fix(tmp_path):
         check_time_step(scene, "warn")
     text = str(err.value)
     assert "beyond the stability limit of this aggregate" in text and f"use dt <= {lim.dt_stable:.3g} s" in text
+
+
+def random_psd(rng, dim: int, blocks: int):
+    """A sparse symmetric PSD matrix: a sum of random rank-one 12-dof blocks, like the springs' B^T B."""
+    from sootdem_cli.scene.checks import _SymmetricMatrix
+
+    rows, cols, vals = [], [], []
+    for _ in range(blocks):
+        dofs = rng.choice(dim, size=12, replace=False)
+        b = rng.normal(size=(3, 12)) * rng.uniform(0.1, 10.0)
+        rows.append(np.repeat(dofs, 12))
+        cols.append(np.tile(dofs, 12))
+        vals.append((b.T @ b).ravel())
+    return _SymmetricMatrix(dim, np.concatenate(rows), np.concatenate(cols), np.concatenate(vals))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_lanczos_gives_the_dense_largest_eigenpair(seed):
+    from sootdem_cli.scene.checks import _largest_eigenpair
+
+    rng = np.random.default_rng(seed)
+    dim = int(rng.integers(61, 400))
+    a = random_psd(rng, dim, int(rng.integers(5, 3 * dim)))
+    lam, vec = _largest_eigenpair(a, dim)
+    want, vecs = np.linalg.eigh(a.toarray())
+    assert lam == pytest.approx(want[-1], rel=1e-10)
+    assert np.linalg.norm(a @ vec - lam * vec) <= 1e-8 * lam
+    if want[-1] - want[-2] > 1e-6 * want[-1]:
+        assert abs(vec @ vecs[:, -1]) == pytest.approx(1.0, abs=1e-8)
+
+
+@pytest.mark.parametrize("deck_name", ["restructuring_input.xml", "deposition_input.xml",
+                                       "afm_necking_fraction_input.xml"])
+def test_numpy_lanczos_limits_are_arpack_limits(tmp_path, deck_name, monkeypatch):
+    """The check's own Lanczos (numpy) and ARPACK (scipy, still used above _ARPACK_ABOVE degrees of freedom)
+    give the same limits, the same primaries and so the same verdicts on the published scenes."""
+    from sootdem_cli.scene import checks
+
+    _, scene = published_scene(tmp_path, deck_name)
+    ours = time_step_limits(scene)
+    monkeypatch.setattr(checks, "_ARPACK_ABOVE", 0)
+    arpack = time_step_limits(scene)
+    assert ours.dt_stable == pytest.approx(arpack.dt_stable, rel=1e-9)
+    assert ours.omega_max == pytest.approx(arpack.omega_max, rel=1e-9)
+    assert ours.nu_max == pytest.approx(arpack.nu_max, rel=1e-9)
+    assert (ours.omega_primary, ours.nu_primary, ours.mode_primary) == \
+        (arpack.omega_primary, arpack.nu_primary, arpack.mode_primary)
+    assert ours.describe() == arpack.describe()

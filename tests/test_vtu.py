@@ -44,8 +44,10 @@ def test_frames_and_collection(tmp_path):
     entries = _pvd(tmp_path / "frames.pvd")
     assert entries == [(2.5e-12 * k, f"frames/particles_{k:05d}.vtu") for k in range(3)]
     assert read_pvd(tmp_path / "frames.pvd") == entries
-    for name in ("substrate", "tip"):
-        assert _pvd(tmp_path / f"{name}.pvd") == [(2.5e-12 * k, f"frames/{name}_{k:05d}.vtu") for k in range(3)]
+    assert _pvd(tmp_path / "tip.pvd") == [(2.5e-12 * k, f"frames/tip_{k:05d}.vtu") for k in range(3)]
+    # The substrate does not move: written once, listed at every time.
+    assert _pvd(tmp_path / "substrate.pvd") == [(2.5e-12 * k, "frames/substrate_00000.vtu") for k in range(3)]
+    assert sorted(p.name for p in (tmp_path / "frames").glob("substrate_*")) == ["substrate_00000.vtu"]
 
     for k in range(3):
         m = meshio.read(tmp_path / f"frames/particles_{k:05d}.vtu")
@@ -118,3 +120,27 @@ def test_bad_mesh_name(tmp_path):
     with pytest.raises(ValueError, match="mesh name"):
         fs.write(**_frame(0), meshes={"particles": _tip(0)})
     assert not list((tmp_path / "frames").iterdir())
+
+
+def test_a_static_mesh_is_written_once_and_survives_resume_and_truncation(tmp_path):
+    substrate = (np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0]], float) * 1e-7, np.array([[0, 1, 2]]))
+    moved = (substrate[0] + [0.0, 0.0, 1e-9], substrate[1])
+    fs = FrameSeries(tmp_path)
+    for k in range(4):
+        fs.write(**_frame(k), meshes={"substrate": substrate if k < 3 else moved})
+    listed = [f for _, f in _pvd(tmp_path / "substrate.pvd")]
+    assert listed == ["frames/substrate_00000.vtu"] * 3 + ["frames/substrate_00003.vtu"]
+    again = FrameSeries(tmp_path, append=True)
+    assert again.steps == [0, 10, 20, 30]
+    again.truncate_after(20)
+    assert (tmp_path / "frames/substrate_00000.vtu").exists()  # kept frames still list it
+    assert not (tmp_path / "frames/substrate_00003.vtu").exists()
+    again.truncate_after(10)
+    assert [f for _, f in _pvd(tmp_path / "substrate.pvd")] == ["frames/substrate_00000.vtu"] * 2
+    for k in range(2, 4):
+        again.write(**_frame(k), meshes={"substrate": substrate})
+    assert [t for t, _ in _pvd(tmp_path / "substrate.pvd")] == [2.5e-12 * k for k in range(4)]
+    for _, f in _pvd(tmp_path / "substrate.pvd"):
+        assert np.allclose(meshio.read(tmp_path / f).points, substrate[0])
+    again.truncate_after(-1)
+    assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == []

@@ -23,9 +23,8 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
-from scipy.spatial import ConvexHull, QhullError, cKDTree
+
+from sootdem_cli.pairs import connected_labels, pairs_within
 
 __all__ = [
     "center_of_mass",
@@ -175,10 +174,7 @@ def pairs_within_gap(x, r, gap: float, return_gaps: bool = False):
     if x.shape[0] < 2 or cutoff <= 0.0:
         pairs = np.empty((0, 2), dtype=np.int64)
         return (pairs, np.empty(0)) if return_gaps else pairs
-    pairs = cKDTree(x).query_pairs(cutoff, output_type="ndarray").astype(np.int64)
-    if pairs.size:
-        pairs = np.sort(pairs, axis=1)
-        pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+    pairs = pairs_within(x, cutoff)
     gaps = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1) - r[pairs[:, 0]] - r[pairs[:, 1]]
     keep = gaps <= gap
     pairs = pairs[keep].reshape(-1, 2)
@@ -213,15 +209,7 @@ def clusters(x, r, gap: float | None = None, bonds=None) -> tuple[np.ndarray, np
     pairs = pairs_within_gap(x, r, gap)
     if bonds is not None and len(bonds):
         pairs = np.concatenate([pairs.reshape(-1, 2), np.asarray(bonds, np.int64).reshape(-1, 2)])
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    _, labels = connected_components(graph, directed=False)
-    # csgraph already numbers components by first appearance; relabel explicitly so the documented
-    # order does not rest on an implementation detail.
-    _, first = np.unique(labels, return_index=True)
-    order = np.argsort(first)
-    remap = np.empty_like(order)
-    remap[order] = np.arange(len(order))
-    labels = remap[labels].astype(np.int64)
+    _, labels = connected_labels(n, pairs)
     return labels, np.bincount(labels).astype(np.int64)
 
 
@@ -279,6 +267,8 @@ def _steiner_hull_volume(x: np.ndarray, r: float) -> float:
     Steiner: V(P + rB) = V(P) + S(P) r + (r^2 / 2) sum_edges L_e theta_e + (4/3) pi r^3, with theta_e the
     exterior dihedral angle at edge e (the angle between the two facets' outward normals).
     """
+    from scipy.spatial import ConvexHull, QhullError
+
     q, rank = _principal_coordinates(x, r)
     ball = _FOUR_THIRDS_PI * r**3
     if rank == 0:
@@ -329,11 +319,15 @@ def _corrected_sphere_samples(n: int) -> np.ndarray:
     vertices by (V_ball / V_polytope)^(1/3) removes that bias exactly for one sphere and, on average,
     for the spherical parts of any hull.
     """
+    from scipy.spatial import ConvexHull
+
     u = _fibonacci_sphere(n)
     return u * (_FOUR_THIRDS_PI / ConvexHull(u).volume) ** (1.0 / 3.0)
 
 
 def _sampled_hull_volume(x: np.ndarray, r: np.ndarray, n_points: int) -> float:
+    from scipy.spatial import ConvexHull, QhullError
+
     keep = np.ones(x.shape[0], dtype=bool)
     q, rank = _principal_coordinates(x, r.max())
     if rank == 3:
@@ -413,7 +407,7 @@ def _disc_union_area(c: np.ndarray, r: np.ndarray) -> float:
     eps = 1e-12 * r.max()
     pairs = np.empty((0, 2), dtype=np.int64)
     if n > 1:
-        pairs = cKDTree(c).query_pairs(2.0 * r.max(), output_type="ndarray").astype(np.int64)
+        pairs = pairs_within(c, 2.0 * r.max())
     i, j = pairs[:, 0], pairs[:, 1]
     d = np.linalg.norm(c[i] - c[j], axis=1)
     near = d < r[i] + r[j]
@@ -470,6 +464,8 @@ def _disc_union_area(c: np.ndarray, r: np.ndarray) -> float:
 
 def _steiner_hull_area(c: np.ndarray, r: float) -> float:
     """Exact area of the convex hull of equal discs: A(P) + perimeter(P) r + pi r^2."""
+    from scipy.spatial import ConvexHull, QhullError
+
     q, rank = _principal_coordinates(c, r)
     disc = np.pi * r * r
     if rank == 0:
@@ -509,6 +505,8 @@ def projected_hull_area(x, r, plane: str = "xy", *, n_boundary: int = 512) -> fl
     r = _radii(r, c.shape[0])
     if _is_monodisperse(r):
         return float(_steiner_hull_area(c, float(r.mean())))
+    from scipy.spatial import ConvexHull
+
     u = _corrected_circle_samples(int(n_boundary))
     c = c - c.mean(axis=0)
     pts = (c[:, None, :] + r[:, None, None] * u[None, :, :]).reshape(-1, 2)

@@ -22,6 +22,7 @@ import numpy as np
 
 from sootdem_cli.errors import DeckError
 from sootdem_cli.io.atomic import atomic_path, atomic_write_text
+from sootdem_cli.pairs import pairs_within
 
 __all__ = [
     "Aggregate",
@@ -139,17 +140,13 @@ def check_aggregate(agg: Aggregate, file: str | os.PathLike | None = None,
         raise DeckError(f"{where(i)} has a non-positive radius ({agg.radii[i]!r})", file=fname, line=line_of(i),
                         fix="every radius must be > 0")
     if agg.n > 1:
-        from scipy.spatial import cKDTree
-
-        tree = cKDTree(agg.positions)
-        pairs = tree.query_pairs(_COINCIDENT_RTOL * float(agg.radii.max()), output_type="ndarray")
+        pairs = pairs_within(agg.positions, _COINCIDENT_RTOL * float(agg.radii.max()))
         if len(pairs):
             d = np.linalg.norm(agg.positions[pairs[:, 0]] - agg.positions[pairs[:, 1]], axis=1)
             tol = _COINCIDENT_RTOL * np.minimum(agg.radii[pairs[:, 0]], agg.radii[pairs[:, 1]])
             pairs = pairs[d <= tol]
         if len(pairs):
-            pairs = np.sort(pairs, axis=1)
-            i, j = (int(v) for v in pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))][0])
+            i, j = (int(v) for v in pairs[0])
             raise DeckError(f"{where(i)} and {where(j)} have the same centre "
                             f"({', '.join(f'{c:.6g}' for c in agg.positions[i])} m)",
                             file=fname, line=line_of(j),

@@ -8,6 +8,9 @@ Layout under the output folder::
     frames/<mesh>_00000.vtu         triangle cells
 
 Frame files are numbered by frame index (0, 1, ...), which is what ParaView's file-series grouping expects;
+a mesh that has not moved since the previous frame (a substrate) is not written again: its collection lists
+the file of the frame that last changed it at the new time, as .pvd collections allow (a static mesh's file
+cost a third of the AFM deck's frame time);
 the step and time are stored in each particle file's field data (``step``, ``time``) so that a resumed run can
 find where to cut. Each file, and each collection after every frame, is written to a temporary file and
 renamed, so an interrupted run leaves a collection that ParaView opens.
@@ -21,6 +24,7 @@ and OVITO read them.
 from __future__ import annotations
 
 import binascii
+import contextlib
 import os
 import re
 import xml.etree.ElementTree as ET
@@ -30,7 +34,7 @@ from typing import Mapping
 
 import numpy as np
 
-from sootdem_cli.io.atomic import atomic_path, atomic_write_text
+from sootdem_cli.io.atomic import atomic_write_text
 
 __all__ = ["FrameSeries", "read_pvd"]
 
@@ -160,6 +164,8 @@ class FrameSeries:
         self.outdir = Path(outdir)
         self.frames_dir = self.outdir / "frames"
         self._series: dict[str, list[_Entry]] = {PARTICLES: []}
+        # Per mesh, the (points, triangles) last written and their file, so that an unchanged mesh is listed again.
+        self._last_mesh: dict[str, tuple[np.ndarray, np.ndarray, str]] = {}
         self.outdir.mkdir(parents=True, exist_ok=True)
         self.frames_dir.mkdir(exist_ok=True)
         if append:
@@ -195,7 +201,7 @@ class FrameSeries:
 
     def _load_existing(self) -> None:
         collections = self._own_collections()
-        steps_by_index: dict[int, int] = {}
+        frame_at: dict[float, _Entry] = {}
         for t, file, index in collections.get(PARTICLES, []):
             path = self.outdir / file
             if not path.exists():
@@ -203,13 +209,15 @@ class FrameSeries:
             step = _read_step(path)
             if step is None:
                 raise ValueError(f"{path} carries no step field: it was not written by sootdem")
-            steps_by_index[index] = step
-            self._series[PARTICLES].append(_Entry(index, step, t, file))
+            entry = _Entry(index, step, t, file)
+            frame_at[t] = entry
+            self._series[PARTICLES].append(entry)
+        # A mesh entry belongs to the particle frame of its time (its file may be an earlier frame's).
         for name, items in collections.items():
             if name == PARTICLES:
                 continue
-            self._series[name] = [_Entry(i, steps_by_index[i], t, f) for t, f, i in items
-                                  if i in steps_by_index and (self.outdir / f).exists()]
+            self._series[name] = [_Entry(frame_at[t].index, frame_at[t].step, t, f) for t, f, _ in items
+                                  if t in frame_at and (self.outdir / f).exists()]
 
     @property
     def n_frames(self) -> int:
@@ -229,10 +237,25 @@ class FrameSeries:
 
     def _write_file(self, relpath: str, data: bytes) -> None:
         # Frames are new files, renamed into place: a killed run cannot leave half of one; not synced (fsync
-        # per frame cost more than writing it), the collections are synced when the series closes.
-        with atomic_path(self.outdir / relpath, durable=False) as tmp:
-            with open(tmp, "wb") as handle:
-                handle.write(data)
+        # per frame cost more than writing it), the collections are synced when the series closes. The
+        # temporary name is fixed (a run owns its folder, one writer) rather than atomic_path's random one:
+        # 0.07 instead of 0.29 ms a file on the project's machine, two or three files a frame.
+        target = os.path.join(self.outdir, relpath)
+        head, name = os.path.split(target)
+        tmp = os.path.join(head, f".{name}.tmp.vtu")
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
+        try:
+            try:
+                view = memoryview(data)
+                while view:
+                    view = view[os.write(fd, view):]
+            finally:
+                os.close(fd)
+            os.replace(tmp, target)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp)
+            raise
 
     def _write_collections(self, names, durable: bool = False) -> None:
         for name in names:
@@ -294,8 +317,15 @@ class FrameSeries:
         self._write_file(rel, vtu_bytes(x, cells, pdata, cdata, _field_data(step, time)))
         changed = [PARTICLES]
         for name, (points, triangles) in (meshes or {}).items():
-            mrel = f"frames/{name}_{index:05d}.vtu"
-            self._write_file(mrel, vtu_bytes(points, [(TRIANGLE, np.asarray(triangles, np.int64).reshape(-1, 3))]))
+            points = np.asarray(points, np.float64).reshape(-1, 3)
+            triangles = np.asarray(triangles, np.int64).reshape(-1, 3)
+            last = self._last_mesh.get(name)
+            if last is not None and np.array_equal(last[0], points) and np.array_equal(last[1], triangles):
+                mrel = last[2]
+            else:
+                mrel = f"frames/{name}_{index:05d}.vtu"
+                self._write_file(mrel, vtu_bytes(points, [(TRIANGLE, triangles)]))
+                self._last_mesh[name] = (points.copy(), triangles.copy(), mrel)
             self._series.setdefault(name, []).append(_Entry(index, int(step), float(time), mrel))
             changed.append(name)
         entries.append(_Entry(index, int(step), float(time), rel))
@@ -304,12 +334,14 @@ class FrameSeries:
 
     def truncate_after(self, step: int) -> None:
         """Forget (and delete) every frame whose step is greater than ``step``."""
+        dropped = {e.file for entries in self._series.values() for e in entries if e.step > step}
         for name, entries in self._series.items():
-            keep = [e for e in entries if e.step <= step]
-            for e in entries:
-                if e.step > step:
-                    (self.outdir / e.file).unlink(missing_ok=True)
-            self._series[name] = keep
+            self._series[name] = [e for e in entries if e.step <= step]
+        # A mesh file that a kept frame still lists stays.
+        kept = {e.file for entries in self._series.values() for e in entries}
+        for file in dropped - kept:
+            (self.outdir / file).unlink(missing_ok=True)
+        self._last_mesh = {name: last for name, last in self._last_mesh.items() if last[2] in kept}
         self._write_collections(list(self._series))
 
     def close(self) -> None:

@@ -13,6 +13,7 @@ from sootdem_cli.io.atomic import atomic_write_text
 from sootdem_cli.modes.common import deck_tables, load_aggregate, setup_necks
 from sootdem_cli.modes.deposit import require_substrate
 from sootdem_cli.modes.driver import ModeRun
+from sootdem_cli.pairs import connected_labels, pairs_within
 from sootdem_cli.scene.build import make_scene
 from sootdem_cli.scene.geometry import mesh_of, substrate_triangles, tip_triangles, unhindered
 
@@ -99,14 +100,10 @@ class AfmRun(ModeRun):
         their surfaces are within detach_gap (of each other, of the tip, of the substrate), the tip and the
         substrate lie in different components. The tip then holds nothing, or carries off a piece that
         touches nothing else."""
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import connected_components
-        from scipy.spatial import cKDTree
-
         x, r = sim.positions, sim.radii
         n = len(x)
         gap = self.detach_gap
-        pairs = cKDTree(x).query_pairs(2.0 * float(r.max()) + gap, output_type="ndarray")
+        pairs = pairs_within(x, 2.0 * float(r.max()) + gap)
         if len(pairs):
             d = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1)
             pairs = pairs[d - r[pairs[:, 0]] - r[pairs[:, 1]] < gap]
@@ -115,8 +112,7 @@ class AfmRun(ModeRun):
         on_substrate = np.nonzero(x[:, 2] - r < gap)[0]
         rows = np.concatenate((pairs[:, 0], on_tip, on_substrate))
         cols = np.concatenate((pairs[:, 1], np.full(len(on_tip), tip), np.full(len(on_substrate), substrate)))
-        graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n + 2, n + 2))
-        _, label = connected_components(graph, directed=False)
+        _, label = connected_labels(n + 2, np.stack((rows, cols), axis=1))
         return bool(label[tip] != label[substrate])
 
     def should_stop(self, sim):

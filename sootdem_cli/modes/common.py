@@ -9,6 +9,7 @@ import numpy as np
 from sootdem_cli.analysis.morphology import pairs_within_gap
 from sootdem_cli.errors import DeckError
 from sootdem_cli.io.aggregates import Aggregate, read_aggregate, read_neck_vtk
+from sootdem_cli.pairs import pairs_within
 from sootdem_cli.scene import necks as neck_rules
 
 
@@ -122,15 +123,13 @@ def _rows_of(necks: np.ndarray, subset: np.ndarray) -> np.ndarray:
 
 def gap_diagnostics(x: np.ndarray, r: np.ndarray, necks: np.ndarray) -> dict:
     """Largest gap and overlap across the necks, and the largest overlap of any pair (reported by neck)."""
-    from scipy.spatial import cKDTree
-
     out = {"max_neck_gap": 0.0, "max_neck_overlap": 0.0, "max_overlap": 0.0}
     if len(necks):
         d = np.linalg.norm(x[necks[:, 0]] - x[necks[:, 1]], axis=1) - r[necks[:, 0]] - r[necks[:, 1]]
         out["max_neck_gap"] = float(max(d.max(), 0.0))
         out["max_neck_overlap"] = float(max(-d.min(), 0.0))
     if len(x) > 1:
-        pairs = cKDTree(x).query_pairs(2.0 * float(r.max()), output_type="ndarray")
+        pairs = pairs_within(x, 2.0 * float(r.max()))
         if len(pairs):
             d = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1) - r[pairs[:, 0]] - r[pairs[:, 1]]
             out["max_overlap"] = float(max(-d.min(), 0.0))

@@ -14,7 +14,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from scipy.spatial import ConvexHull
 
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.simulation import Simulation
@@ -26,12 +25,16 @@ from sootdem_cli.scene.build import make_scene
 
 ENERGY_NAMES = ("energy_tensile", "energy_compressive", "energy_tangential", "energy_rolling", "energy_torsional")
 TWIN_PREFIX = "twin__"
+_HULL_ABOVE = 1000
 
 
 def farthest_pair(x: np.ndarray) -> tuple[int, int]:
-    """The two primaries farthest apart (the pair lies on the convex hull, so only its vertices are compared)."""
+    """The two primaries farthest apart (the pair lies on the convex hull, so a large aggregate compares only its
+    vertices; below _HULL_ABOVE primaries comparing all is faster than importing scipy.spatial, 0.15-0.25 s)."""
     idx = np.arange(len(x))
-    if len(x) > 4:
+    if len(x) > _HULL_ABOVE:
+        from scipy.spatial import ConvexHull
+
         try:
             idx = ConvexHull(x).vertices
         except Exception:  # flat or degenerate aggregates: compare everything

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sootdem_cli.errors import DeckError
+from sootdem_cli.pairs import pairs_within
 
 # Largest initial overlap accepted, relative to the smaller radius. A contact overlapping by 10 % of
 # r = 14 nm stores k delta^2 / 2 = 1e-14 J at k = 1e4 N/m: enough to throw the pair apart at ~1 km/s.
@@ -18,9 +19,7 @@ def check_start_overlaps(x: np.ndarray, radius: np.ndarray, limit: float = MAX_S
     """Refuse primaries that start overlapping by more than ``limit`` of the smaller radius (naming them)."""
     if len(x) < 2:
         return
-    from scipy.spatial import cKDTree
-
-    pairs = cKDTree(x).query_pairs(2.0 * float(radius.max()), output_type="ndarray")
+    pairs = pairs_within(x, 2.0 * float(radius.max()))
     if len(pairs) == 0:
         return
     d = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1)
@@ -130,20 +129,101 @@ def _pair_jacobians(x, radius, pairs, walls: bool):
     return {k: np.concatenate(v, axis=2) for k, v in blocks.items()}
 
 
-def _largest_eigenpair(a, dim):
+class _SymmetricMatrix:
+    """A sparse symmetric matrix held as its summed (row, column, value) entries, in numpy alone: the check
+    runs at every start, where importing scipy.sparse took 0.2-0.3 s on the project's 2-core machine."""
+
+    def __init__(self, dim: int, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray):
+        self.dim, self.rows, self.cols, self.vals = dim, rows, cols, vals
+
+    @property
+    def nnz(self) -> int:
+        return len(self.vals)
+
+    def __matmul__(self, v: np.ndarray) -> np.ndarray:
+        return np.bincount(self.rows, weights=self.vals * v[self.cols], minlength=self.dim)
+
+    def combined(self, a: float, other: "_SymmetricMatrix", b: float) -> "_SymmetricMatrix":
+        """a self + b other; both were assembled on one pattern (see _assemble)."""
+        return _SymmetricMatrix(self.dim, self.rows, self.cols, a * self.vals + b * other.vals)
+
+    def toarray(self) -> np.ndarray:
+        out = np.zeros((self.dim, self.dim))
+        np.add.at(out, (self.rows, self.cols), self.vals)
+        return out
+
+
+def _assemble(dim: int, parts: dict) -> dict:
+    """The matrices of ``parts`` ({name: (rows, cols, vals) lists}), duplicates summed, on one shared pattern."""
+    keys = {what: np.concatenate(rows) * dim + np.concatenate(cols) if rows else np.zeros(0, np.int64)
+            for what, (rows, cols, _) in parts.items()}
+    pattern, inverse = np.unique(np.concatenate(list(keys.values())), return_inverse=True)
+    out, at = {}, 0
+    for what, (_, _, vals) in parts.items():
+        k = len(keys[what])
+        summed = np.bincount(inverse[at:at + k], weights=np.concatenate(vals) if vals else None,
+                             minlength=len(pattern)) if k else np.zeros(len(pattern))
+        out[what] = _SymmetricMatrix(dim, pattern // dim, pattern % dim, summed)
+        at += k
+    return out
+
+
+# Above this many degrees of freedom (about 5,000 primaries) the eigenpair is ARPACK's (scipy), whose restarted
+# Lanczos keeps only 20 vectors; below it a Lanczos run without restarts keeps all of them.
+_ARPACK_ABOVE = 30_000
+_LANCZOS_TOL = 1e-9
+
+
+def _largest_eigenpair(a: _SymmetricMatrix, dim: int):
     """Largest eigenvalue of the sparse symmetric PSD matrix ``a`` and its eigenvector."""
-    if a.nnz == 0:
+    if a.nnz == 0 or not np.any(a.vals):
         return 0.0, np.zeros(dim)
     if dim <= 60:
         lam, vec = np.linalg.eigh(a.toarray())
         return float(lam[-1]), vec[:, -1]
-    from scipy.sparse.linalg import eigsh
-
-    # Lanczos on the sparse matrix: milliseconds for 10^3 primaries, where a dense eigh of 900 x 900 took
-    # 15 s on the shared 2-core machine; a fixed start vector keeps the verdict reproducible.
+    # A fixed start vector keeps the verdict reproducible (a dense eigh of 900 x 900 took 0.5-15 s on the
+    # shared 2-core machine: Lanczos needs a few dozen products with the sparse matrix instead).
     start = 1.0 + np.arange(dim) % 7
-    lam, vec = eigsh(a, k=1, which="LA", tol=1e-9, v0=start)
-    return float(lam[0]), vec[:, 0]
+    if dim > _ARPACK_ABOVE:
+        import scipy.sparse as sp
+        from scipy.sparse.linalg import eigsh
+
+        csr = sp.coo_matrix((a.vals, (a.rows, a.cols)), shape=(dim, dim)).tocsr()
+        lam, vec = eigsh(csr, k=1, which="LA", tol=_LANCZOS_TOL, v0=start)
+        return float(lam[0]), vec[:, 0]
+    return _lanczos_largest(a, start)
+
+
+def _lanczos_largest(a: _SymmetricMatrix, start: np.ndarray):
+    """Lanczos with full reorthogonalisation from ``start`` until the largest Ritz pair's residual
+    |A y - theta y| is below _LANCZOS_TOL |theta| (ARPACK's test); exact once the Krylov space is whole."""
+    dim = a.dim
+    basis = np.empty((min(dim, 128), dim))
+    alpha, beta = [], []
+    q = start / np.linalg.norm(start)
+    check = 16
+    for m in range(dim):
+        if m == len(basis):
+            basis = np.concatenate((basis, np.empty((min(dim, 2 * m) - m, dim))))
+        basis[m] = q
+        w = a @ q
+        alpha.append(float(q @ w))
+        w -= alpha[-1] * q + (beta[-1] * basis[m - 1] if m else 0.0)
+        for _ in range(2):  # twice is enough to keep the basis orthogonal to rounding
+            w -= basis[:m + 1].T @ (basis[:m + 1] @ w)
+        beta.append(float(np.linalg.norm(w)))
+        if m + 1 == check or m + 1 == dim or beta[-1] == 0.0:
+            # Few tests, spaced out: a small eigh is LAPACK's, and OpenBLAS's thread pool made one of
+            # 40 x 40 take 23 ms instead of 0.25 ms on the shared 2-core machine under load.
+            check = max(check + 8, int(1.25 * check))
+            t = np.diag(alpha) + np.diag(beta[:-1], 1) + np.diag(beta[:-1], -1)
+            theta, y = np.linalg.eigh(t)
+            top = float(theta[-1])
+            if beta[-1] * abs(y[-1, -1]) <= _LANCZOS_TOL * abs(top) or m + 1 == dim or beta[-1] == 0.0:
+                vec = basis[:m + 1].T @ y[:, -1]
+                return top, vec / np.linalg.norm(vec)
+        q = w / beta[-1]
+    raise AssertionError("unreachable: the Krylov space is whole after dim steps")
 
 
 def touching_pairs(scene) -> np.ndarray:
@@ -151,9 +231,7 @@ def touching_pairs(scene) -> np.ndarray:
     n = scene.n
     if n < 2:
         return np.zeros((0, 2), np.int64)
-    from scipy.spatial import cKDTree
-
-    pairs = cKDTree(scene.x).query_pairs(2.0 * float(scene.radius.max()) + 1e-9, output_type="ndarray")
+    pairs = pairs_within(scene.x, 2.0 * float(scene.radius.max()) + 1e-9)
     if len(pairs) == 0:
         return np.zeros((0, 2), np.int64)
     gap = (np.linalg.norm(scene.x[pairs[:, 0]] - scene.x[pairs[:, 1]], axis=1)
@@ -231,17 +309,20 @@ def time_step_limits(scene) -> TimeStepLimits:
             dofs = np.concatenate([6 * i[:, None] + np.arange(3), 6 * j[:, None] + np.arange(3),
                                    6 * i[:, None] + 3 + np.arange(3), 6 * j[:, None] + 3 + np.arange(3)], axis=1)
             jac = _pair_jacobians(x, radius, pairs, False)
+        blocks = {"k": None, "g": None}  # per pair, summed over the modes
         for mode, (k_key, g_key) in keys.items():
             b = jac[mode] * inv_sqrt[dofs][:, None, :]
             btb = np.einsum("pki,pkj->pij", b, b)
             for what, key in (("k", k_key), ("g", g_key)):
                 coeff = float(P[base + key])
-                if coeff == 0.0:
-                    continue
+                if coeff != 0.0:
+                    blocks[what] = coeff * btb if blocks[what] is None else blocks[what] + coeff * btb
+        for what, block in blocks.items():
+            if block is not None:
                 rows, cols, vals = parts[what]
                 rows.append(np.repeat(dofs, dofs.shape[1], axis=1).ravel())
                 cols.append(np.tile(dofs, (1, dofs.shape[1])).ravel())
-                vals.append((coeff * btb).ravel())
+                vals.append(block.ravel())
 
     for effect in EFFECTS:
         springs = getattr(effect, "SPRINGS", None)
@@ -249,14 +330,8 @@ def time_step_limits(scene) -> TimeStepLimits:
             continue
         base, where = springs
         add(acting[where], base, where == "wall")
-    import scipy.sparse as sp
-
     dim = 6 * n
-    mats = {}
-    for what in ("k", "g"):
-        rows, cols, vals = parts[what]
-        mats[what] = (sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                                    shape=(dim, dim)).tocsr() if rows else sp.csr_matrix((dim, dim)))
+    mats = _assemble(dim, parts)
     lagged = bool(scene.IP[p.FLAGS] & p.LAGGED_DASHPOTS)
     c = damping_weight(lagged)
 
@@ -273,7 +348,7 @@ def time_step_limits(scene) -> TimeStepLimits:
     where = primary_of(vec_g if c * nu * dt_stable > 0.25 * (omega * dt_stable) ** 2 else vec_k)
     if math.isfinite(dt_stable):
         for _ in range(8):
-            lam, vec = _largest_eigenpair(0.25 * dt_stable ** 2 * mats["k"] + c * dt_stable * mats["g"], dim)
+            lam, vec = _largest_eigenpair(mats["k"].combined(0.25 * dt_stable ** 2, mats["g"], c * dt_stable), dim)
             slope = vec @ (0.5 * dt_stable * (mats["k"] @ vec) + c * (mats["g"] @ vec))
             where = primary_of(vec)
             if lam <= 0.0 or slope <= 0.0:

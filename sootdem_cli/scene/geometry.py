@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from sootdem_cli.pairs import pairs_within
+
 
 def substrate_triangles(size: float) -> np.ndarray:
     """The reference's square of side ``size`` in the plane z = 0, centred at the origin, as two triangles."""
@@ -64,16 +66,14 @@ def stable_rotation(x: np.ndarray) -> np.ndarray:
 
 def unhindered(x: np.ndarray, radius: np.ndarray) -> np.ndarray:
     """Primaries with no other primary above them within a horizontal distance of r_i + r_j (§8.3)."""
-    from scipy.spatial import cKDTree
-
-    tree = cKDTree(x[:, :2])
-    reach = 2.0 * float(radius.max())
     free = np.ones(len(x), bool)
-    for i, js in enumerate(tree.query_ball_point(x[:, :2], reach)):
-        for j in js:
-            if j != i and x[j, 2] > x[i, 2] and np.hypot(*(x[j, :2] - x[i, :2])) < radius[i] + radius[j]:
-                free[i] = False
-                break
+    pairs = pairs_within(x[:, :2], 2.0 * float(radius.max()))
+    if len(pairs) == 0:
+        return free
+    a, b = pairs[:, 0], pairs[:, 1]
+    over = np.hypot(x[b, 0] - x[a, 0], x[b, 1] - x[a, 1]) < radius[a] + radius[b]
+    free[a[over & (x[b, 2] > x[a, 2])]] = False
+    free[b[over & (x[a, 2] > x[b, 2])]] = False
     return free
 
 

@@ -4,9 +4,9 @@ Everything here is a pure function of arrays in SI units: positions ``x`` (N, 3)
 in m. Neck lists are (K, 2) int64 arrays of pairs ``i < j`` in row-major (lexicographic) order, the order
 the reference keeps its bonded pairs and its per-neck strengths in (model.md §5.2, §6.2-6.4).
 
-Neighbour search uses ``scipy.spatial.cKDTree``; the two inherently sequential loops (union-find over the
-candidates in row-major order, and the Gauss-Seidel gap-removal sweeps) are numba kernels. Both scale to
-N = 1e6 in seconds.
+Neighbour search is ``sootdem_cli.pairs.pairs_within`` (a cell grid, cKDTree above 50,000 primaries); the two
+inherently sequential loops (union-find over the candidates in row-major order, and the Gauss-Seidel
+gap-removal sweeps) are numba kernels. Both scale to N = 1e6 in seconds.
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from scipy.spatial import cKDTree
 
 from sootdem_cli.errors import DeckError
+from sootdem_cli.pairs import pairs_within
 
 __all__ = [
     "NeckPlacement",
@@ -88,7 +88,7 @@ def _pairs_within_reach(x: np.ndarray, r: np.ndarray, extra: float) -> tuple[np.
     if n < 2:
         return np.zeros((0, 2), dtype=np.int64), np.zeros(0)
     reach = 2.0 * float(np.max(r)) + extra
-    pairs = cKDTree(x).query_pairs(reach, output_type="ndarray").astype(np.int64, copy=False)
+    pairs = pairs_within(x, reach)
     if pairs.size == 0:
         return np.zeros((0, 2), dtype=np.int64), np.zeros(0)
     d = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1)

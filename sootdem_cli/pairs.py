@@ -1,0 +1,127 @@
+"""Pairs of points closer than a distance, and the connected components such pairs join, in plain numpy.
+
+The set-up of every run needs a few pair searches (neck candidates, start overlaps, touching contacts, gap
+reports) on at most a few thousand primaries. scipy's cKDTree answered them, but importing scipy.spatial
+(and scipy.sparse for the components) took 0.25-0.5 s of every run's start on the project's 2-core machine,
+more than the searches themselves. A cell grid with cells one cutoff wide finds the same pairs: a point's
+partners lie in its own cell or one of the adjacent ones. It takes 0.3 ms for 150 primaries and 20 ms for
+5,000, but 13 s for a million points where cKDTree takes 2 s (measured on that machine), so above
+_TREE_ABOVE points the search is cKDTree's, imported then. Results come sorted (i, then j) either way, so
+no caller depends on a search's internal order.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+__all__ = ["pairs_within", "connected_labels"]
+
+# Cells per axis are capped so that the linear cell index fits an int64 however small the cutoff is
+# against the extent of the points; a cell wider than the cutoff only adds candidates that the distance
+# test then drops.
+_MAX_CELLS_PER_AXIS = 1 << 20
+# Points searched at once.
+_BLOCK = 1 << 15
+_TREE_ABOVE = 50_000
+
+
+def pairs_within(x, cutoff: float) -> np.ndarray:
+    """(K, 2) int64 array of every pair i < j with |x_i - x_j| <= ``cutoff``, sorted by i, then j.
+
+    ``x`` is (N, d) with d = 1, 2 or 3. The same pairs as ``cKDTree(x).query_pairs(cutoff)``, the distance
+    compared squared (the sum of the squared coordinate differences against cutoff ** 2).
+    """
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] not in (1, 2, 3):
+        raise ValueError(f"points must be an (N, 1..3) array, got shape {x.shape}")
+    n, dim = x.shape
+    cutoff = float(cutoff)
+    if n < 2 or not cutoff >= 0.0:
+        return np.zeros((0, 2), dtype=np.int64)
+    if n > _TREE_ABOVE:
+        from scipy.spatial import cKDTree
+
+        i, j = cKDTree(x).query_pairs(cutoff, output_type="ndarray").astype(np.int64).reshape(-1, 2).T
+        return _sorted(i, j)
+    lo = x.min(axis=0)
+    extent = float((x.max(axis=0) - lo).max())
+    # Cells a little wider than the cutoff: two points at exactly the cutoff must not land two cells apart
+    # through the rounding of (x - lo) / width.
+    eps = np.finfo(np.float64).eps
+    width = max(cutoff * (1.0 + 1e-6) + 64.0 * eps * float(np.abs(x).max()), extent / (_MAX_CELLS_PER_AXIS - 1),
+                np.finfo(np.float64).tiny)
+    # One empty layer of cells on every side, so that the neighbour offsets never wrap around an axis.
+    cell = np.floor((x - lo) / width).astype(np.int64) + 1
+    shape = cell.max(axis=0) + 2
+    strides = np.ones(dim, dtype=np.int64)
+    for k in range(dim - 2, -1, -1):
+        strides[k] = strides[k + 1] * shape[k + 1]
+    key = cell @ strides
+    order = np.argsort(key, kind="stable")
+    sorted_key = key[order]
+    offsets = np.array(list(itertools.product((-1, 0, 1), repeat=dim)), dtype=np.int64) @ strides
+    # Every point against the points of its cell and the adjacent ones: (point, offset) rows, each the
+    # index range [start, stop) of that neighbour cell in the sorted points; in blocks of points, so that
+    # the candidate rows of a million points never all exist at once.
+    found_i, found_j = [], []
+    for lo_point in range(0, n, _BLOCK):
+        block = np.arange(lo_point, min(lo_point + _BLOCK, n), dtype=np.int64)
+        probe = (key[block, None] + offsets[None, :]).ravel()
+        start = np.searchsorted(sorted_key, probe, side="left")
+        count = np.searchsorted(sorted_key, probe, side="right") - start
+        total = int(count.sum())
+        row_i = np.repeat(np.repeat(block, len(offsets)), count)
+        first = np.repeat(np.cumsum(count) - count, count)
+        row_j = order[np.repeat(start, count) + (np.arange(total, dtype=np.int64) - first)]
+        keep = row_i < row_j
+        i, j = row_i[keep], row_j[keep]
+        diff = x[i] - x[j]
+        d2 = diff[:, 0] * diff[:, 0]
+        for k in range(1, dim):
+            d2 += diff[:, k] * diff[:, k]
+        near = d2 <= cutoff * cutoff
+        found_i.append(i[near])
+        found_j.append(j[near])
+    return _sorted(np.concatenate(found_i), np.concatenate(found_j))
+
+
+def _sorted(i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    pairs = np.empty((len(i), 2), dtype=np.int64)
+    rank = np.lexsort((j, i))
+    pairs[:, 0] = i[rank]
+    pairs[:, 1] = j[rank]
+    return pairs
+
+
+def connected_labels(n: int, pairs) -> tuple[int, np.ndarray]:
+    """Components of the graph of ``n`` nodes joined by ``pairs``: (count, label of every node).
+
+    Labels number the components by their smallest node (the component of node 0 is 0, the next smallest
+    node not in it starts component 1, ...), as ``scipy.sparse.csgraph.connected_components`` numbers them
+    on an undirected graph.
+    """
+    n = int(n)
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    root = np.arange(n, dtype=np.int64)
+    if len(pairs):
+        a, b = pairs[:, 0], pairs[:, 1]
+        # Every node takes the smallest root among its neighbours, then jumps to its root's root, until
+        # nothing changes: each component ends at its smallest node.
+        while True:
+            low = np.minimum(root[a], root[b])
+            new = root.copy()
+            np.minimum.at(new, a, low)
+            np.minimum.at(new, b, low)
+            new = new[new]
+            while True:
+                jumped = new[new]
+                if np.array_equal(jumped, new):
+                    break
+                new = jumped
+            if np.array_equal(new, root):
+                break
+            root = new
+    _, labels = np.unique(root, return_inverse=True)
+    return int(labels.max()) + 1 if n else 0, labels.astype(np.int64).reshape(n)
