@@ -223,6 +223,8 @@ class TrajectoryWriter:
         self._pending_since = 0.0
         self._last_step = None
         self._handles: dict[str, list] = {}
+        # Element groups by path: looking a group up by name in the file cost more than appending to it.
+        self._groups: dict = {}
         self.position_unit = POSITION_UNIT
         if append:
             if not self.path.exists():
@@ -285,10 +287,12 @@ class TrajectoryWriter:
     def _element(self, path: str, tail: tuple[int, ...], dtype, unit: str | None, fill=None,
                  growable_axis1: bool = False, scalar_chunk: int = 1):
         """Get or create a time-dependent element (group with step, time, value)."""
-        existing = self.file.get(path)
+        existing = self._groups.get(path)
+        if existing is None:
+            existing = self._groups[path] = self.file.get(path)
         if existing is not None:
             return existing
-        group = self.file.require_group(path)
+        group = self._groups[path] = self.file.require_group(path)
         group.create_dataset("step", shape=(0,), maxshape=(None,), dtype=np.int64, chunks=(1024,))
         time = group.create_dataset("time", shape=(0,), maxshape=(None,), dtype=np.float64, chunks=(1024,))
         time.attrs["unit"] = "s"
@@ -309,21 +313,27 @@ class TrajectoryWriter:
             group.attrs["unit"] = unit
         return group
 
-    def _append_many(self, group, steps_new: np.ndarray, times_new: np.ndarray, values: np.ndarray) -> None:
+    def _values(self, path: str):
+        """The value dataset of the element at ``path`` (its held handle once it has been appended to)."""
+        held = self._handles.get(path)
+        return held[2] if held is not None else (self._groups.get(path) or self.file[path])["value"]
+
+    def _append_many(self, path: str, steps_new: np.ndarray, times_new: np.ndarray, values: np.ndarray) -> None:
         m = steps_new.shape[0]
         if m == 0:
             return
         # Dataset handles and the last written step, kept per element: h5py's name lookups cost more than the
         # writes for the small datasets of a frame (observables).
-        held = self._handles.get(group.name)
+        held = self._handles.get(path)
         if held is None:
+            group = self._groups.get(path) or self.file[path]
             steps_ds, times_ds, values_ds = group["step"], group["time"], group["value"]
             count = steps_ds.shape[0]
             held = [steps_ds, times_ds, values_ds, count, int(steps_ds[count - 1]) if count else None]
-            self._handles[group.name] = held
+            self._handles[path] = held
         steps_ds, times_ds, values_ds, count, last = held
         if np.any(np.diff(steps_new) <= 0) or (last is not None and last >= int(steps_new[0])):
-            raise ValueError(f"{group.name}: step {int(steps_new[0])} does not come after the last written step "
+            raise ValueError(f"/{path}: step {int(steps_new[0])} does not come after the last written step "
                              f"{last if last is not None else '-'} (resuming? call truncate_after first)")
         for ds in (steps_ds, times_ds, values_ds):
             ds.resize(count + m, axis=0)
@@ -443,8 +453,8 @@ class TrajectoryWriter:
             have = [k for k, f in enumerate(frames) if name in f["particles"]]
             values = np.stack([frames[k]["particles"][name] for k in have])
             unit = self.position_unit if name == "position" else self.PARTICLE_UNITS[name]
-            group = self._element(f"{PARTICLES}/{name}", values.shape[1:], values.dtype, unit)
-            self._append_many(group, steps[have], times[have], values)
+            self._element(f"{PARTICLES}/{name}", values.shape[1:], values.dtype, unit)
+            self._append_many(f"{PARTICLES}/{name}", steps[have], times[have], values)
         necked = [k for k, f in enumerate(frames) if f["necks"] is not None]
         if necked:
             self._grow_necks(max(max(frames[k]["necks"].shape[0] for k in necked), self.neck_capacity or 0))
@@ -452,21 +462,22 @@ class TrajectoryWriter:
             rows = np.full((len(necked), cap, 2), -1, dtype=np.int64)
             for r, k in enumerate(necked):
                 rows[r, :frames[k]["necks"].shape[0]] = frames[k]["necks"]
-            self._append_many(self.file[NECKS], steps[necked], times[necked], rows)
+            self._append_many(NECKS, steps[necked], times[necked], rows)
             names = dict.fromkeys(name for k in necked for name in frames[k]["neck_data"])
             for name in names:
                 have = [k for k in necked if name in frames[k]["neck_data"]]
                 unit = frames[have[0]]["unit"] or {}
                 uname = unit.get(name, observable_unit(name, self.NECK_DATA_UNITS))
-                group = self._element(f"{NECK_DATA}/{name}", (cap,), np.float64, uname, fill=np.nan,
-                                      growable_axis1=True)
-                if group["value"].shape[1] < cap:
-                    group["value"].resize(cap, axis=1)
-                data = np.full((len(have), group["value"].shape[1]), np.nan)
+                path = f"{NECK_DATA}/{name}"
+                self._element(path, (cap,), np.float64, uname, fill=np.nan, growable_axis1=True)
+                value = self._values(path)
+                if value.shape[1] < cap:
+                    value.resize(cap, axis=1)
+                data = np.full((len(have), value.shape[1]), np.nan)
                 for r, k in enumerate(have):
                     vals = frames[k]["neck_data"][name]
                     data[r, :vals.size] = vals
-                self._append_many(group, steps[have], times[have], data)
+                self._append_many(path, steps[have], times[have], data)
         held, self._pending_obs = self._pending_obs, {}
         for name, parts in held.items():
             self._write_observable(name, np.concatenate([p[0] for p in parts]),
@@ -495,10 +506,12 @@ class TrajectoryWriter:
         """Append M held samples of one observable: ``values`` is (M,) or (M, D), checked on the way in."""
         tail = values.shape[1:]
         uname = (unit or {}).get(name, observable_unit(name, self.OBSERVABLE_UNITS))
-        group = self._element(f"{OBSERVABLES}/{name}", tuple(tail), np.float64, uname, scalar_chunk=4096)
-        if group["value"].shape[1:] != tuple(tail):
-            raise ValueError(f"observable '{name}' changed shape from {group['value'].shape[1:]} to {tail}")
-        self._append_many(group, steps.astype(np.int64), times, values)
+        path = f"{OBSERVABLES}/{name}"
+        self._element(path, tuple(tail), np.float64, uname, scalar_chunk=4096)
+        held = self._values(path).shape[1:]
+        if held != tuple(tail):
+            raise ValueError(f"observable '{name}' changed shape from {held} to {tail}")
+        self._append_many(path, steps.astype(np.int64), times, values)
 
     def set_necks_inserted(self, count: int) -> None:
         """Record how many necks the deck inserted (before ``frac_necks`` / ``break_n_necks``): the
@@ -515,6 +528,7 @@ class TrajectoryWriter:
         self.flush()
         self._last_step = None
         self._handles.clear()
+        self._groups.clear()
         groups = []
 
         def visit(name, obj):
