@@ -122,7 +122,8 @@ def main() -> None:
         # Fill the compilation cache (and the chained examples' inputs) untimed.
         first = jobs[0][0]
         subprocess.run([*SOOTDEM, "run", str(first), "-o", str(base / "warm"), "--quiet", "--set",
-                        f"run.t_tot={10 * 5e-14}"], capture_output=True, cwd=first.parent, env=os.environ)
+                        f"run.t_tot={10 * 5e-14}", "--set", "run.n_dumps=1"], capture_output=True, cwd=first.parent,
+                       env=os.environ)
         rows = []
         for deck, overrides in jobs:
             best = None
