@@ -152,7 +152,7 @@ def main():
             rates[(n, threads)] = rate
             print(f"  N = {n:>8}  {threads} thread(s) allowed, {sim.threads} used: {rate / 1e6:7.2f} M particle-steps/s, "
                   f"engine state {sim.state.memory_bytes() / n:5.0f} bytes/primary "
-                  f"({sim.state.memory_bytes() / 2**30:.3f} GiB), {sim.state.nbr.shape[0] / n:4.1f} list pairs/primary; "
+                  f"({sim.state.memory_bytes() / 2**30:.3f} GiB), {sim.state.pairs.nbr.shape[0] / n:4.1f} list pairs/primary; "
                   f"process peak RSS {peak_rss_bytes() / 2**30:.2f} GiB (scene built in {built:.0f} s)", flush=True)
             del sim
     for n in sizes[1:]:

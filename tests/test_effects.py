@@ -141,7 +141,7 @@ def test_pair_effects_obey_newtons_third_law(table):
     forces): equal and opposite forces."""
     d = 2 * R - 0.5e-9 if table in ("contact", "neck") else 2 * R + 5e-9
     sim = pair_simulation(table, d, v=[[0.0, 0.3, 0.0], [0.0, -0.2, 0.1]], w=[[1e7, 0.0, 2e7], [0.0, 0.0, 0.0]])
-    f = sim.state.f
+    f = sim.state.particles.f
     assert np.abs(f[0]).max() > 0
     np.testing.assert_allclose(f[0], -f[1], rtol=0, atol=1e-12 * np.abs(f[0]).max())
 
@@ -150,8 +150,8 @@ def test_pair_effects_obey_newtons_third_law(table):
 def test_pair_effects_vanish_beyond_their_cutoff(effect):
     P, _ = pack_parameters({"run": RUN, effect.TABLE: TABLES[effect.TABLE]}, R)
     rc = P[effect.CUTOFF_SLOT]
-    inside = pair_simulation(effect.TABLE, rc - 1e-9).state.f
-    outside = pair_simulation(effect.TABLE, rc + 1e-9).state.f
+    inside = pair_simulation(effect.TABLE, rc - 1e-9).state.particles.f
+    outside = pair_simulation(effect.TABLE, rc + 1e-9).state.particles.f
     assert np.abs(inside).max() > 0 and not np.any(outside)
 
 

@@ -42,8 +42,8 @@ def test_head_on_undamped_bounce_conserves_kinetic_energy():
     assert errors[1] < 1e-6
     assert errors[0] < 1e-4
     # the particles exchanged velocities
-    assert sim.state.v[1, 1] == pytest.approx(1.0, rel=1e-6)
-    assert abs(sim.state.v[0, 1]) < 1e-6
+    assert sim.state.particles.v[1, 1] == pytest.approx(1.0, rel=1e-6)
+    assert abs(sim.state.particles.v[0, 1]) < 1e-6
 
 
 def analytic_restitution(k, gamma, m_eff):
@@ -56,13 +56,13 @@ def test_damped_restitution_matches_analytic():
     assert e_an == pytest.approx(0.44, abs=0.005)
     # second-order dashpots at the reference's dt
     sim, _ = collision(1e-13, {}, [0.0, 1.0, 0.0], dashpot="predicted")
-    e = sim.state.v[1, 1] - sim.state.v[0, 1]
+    e = sim.state.particles.v[1, 1] - sim.state.particles.v[0, 1]
     assert e == pytest.approx(e_an, rel=0.01)
     # the reference's lagged dashpots converge at first order
     errs = []
     for dt in (1e-13, 1e-14):
         sim, _ = collision(dt, {}, [0.0, 1.0, 0.0])
-        errs.append(abs((sim.state.v[1, 1] - sim.state.v[0, 1]) / e_an - 1.0))
+        errs.append(abs((sim.state.particles.v[1, 1] - sim.state.particles.v[0, 1]) / e_an - 1.0))
     assert errs[1] < 0.01
     assert errs[1] < errs[0] / 5
 
@@ -75,7 +75,7 @@ def test_oblique_impact_and_spin_transfer_conserve_momenta(v0, w0):
     l_scale = M * 1.0 * 2 * R + 0.4 * M * R ** 2 * (1e8 if w0 else 0.0)
     assert np.linalg.norm(sim.momentum() - p0) <= 1e-10 * p_scale
     assert np.linalg.norm(sim.angular_momentum() - l0) <= 1e-10 * l_scale
-    assert np.abs(sim.state.w).max() > 1e6  # friction turned sliding into rotation
+    assert np.abs(sim.state.particles.w).max() > 1e6  # friction turned sliding into rotation
     if w0 is None:
         assert sim.energies()["kinetic_rotational"] > 0
 
@@ -91,7 +91,7 @@ def test_hamaker_approach_converts_potential_into_kinetic_energy():
     samples = 0
     while True:
         sim.run(2000)
-        d = np.linalg.norm(sim.state.x[1] - sim.state.x[0])
+        d = np.linalg.norm(sim.state.particles.x[1] - sim.state.particles.x[0])
         if d - 2 * R <= h0:
             break
         ke = sim.energies()["kinetic"]
@@ -141,7 +141,7 @@ def test_undamped_trimer_conserves_energy_and_momenta():
 
 def rigid_body_kinetic_energy(sim):
     """Kinetic energy of the trimer moving as a rigid body with its current momentum and angular momentum."""
-    s = sim.state
+    s = sim.state.particles
     m_tot = s.mass.sum()
     com = (s.mass[:, None] * s.x).sum(0) / m_tot
     p_tot = sim.momentum()
@@ -178,9 +178,9 @@ def test_bonded_cube_keeps_its_shape_and_moves_its_centre_exactly():
     necks = insert_necks(g, np.full(27, R), 1e-9).necks
     assert len(necks) == 26
     sim = Simulation(make_scene({"run": {"dt": 5e-14}, "contact": {}, "neck": neck}, g, v=v, necks=necks))
-    com0 = sim.state.x.mean(0)
+    com0 = sim.state.particles.x.mean(0)
     sim.run(int(round(1e-7 / 5e-14)))
-    x = sim.state.x
+    x = sim.state.particles.x
     rg = math.sqrt(((x - x.mean(0)) ** 2).sum(1).mean())
     assert rg == pytest.approx(2 * math.sqrt(2) * R, rel=1e-2)
     assert np.linalg.norm(x.mean(0) - com0) == pytest.approx(np.linalg.norm([0, 5 / 3, 5 / 3]) * 1e-7, rel=1e-9)
@@ -201,8 +201,8 @@ def test_sphere_dropped_on_a_facet_rebounds_with_the_wall_restitution():
     sim.run(int(1e-10 / 2e-14))
     e_an = analytic_restitution(1e4, 5e-9, M)
     assert e_an == pytest.approx(0.56, abs=0.01)
-    assert sim.state.v[0, 2] / 0.5 == pytest.approx(e_an, rel=1e-2)
-    assert abs(sim.state.v[0, 0]) < 1e-9 and abs(sim.state.v[0, 1]) < 1e-9
+    assert sim.state.particles.v[0, 2] / 0.5 == pytest.approx(e_an, rel=1e-2)
+    assert abs(sim.state.particles.v[0, 0]) < 1e-9 and abs(sim.state.particles.v[0, 1]) < 1e-9
 
 
 def test_sphere_on_substrate_with_vdw_settles_at_the_equilibrium_overlap():
@@ -211,11 +211,11 @@ def test_sphere_on_substrate_with_vdw_settles_at_the_equilibrium_overlap():
     A = 1e-19
     sim = facet_scene(R, 0.0, dt=5e-14, dashpot="lagged", A=A)
     sim.run(200000)
-    delta = R - sim.state.x[0, 2]
+    delta = R - sim.state.particles.x[0, 2]
     expected = surface_hamaker_force(0.0, R, A, 1e-9) / 1e4  # k_n delta = F_vdW(h0)
     assert expected == pytest.approx(2.18e-14, rel=1e-2)
     assert delta == pytest.approx(expected, rel=1e-2)
-    assert abs(sim.state.v[0, 2]) < 1e-6
+    assert abs(sim.state.particles.v[0, 2]) < 1e-6
 
 
 def test_multiple_time_stepping_of_the_substrate_attraction():
@@ -231,10 +231,10 @@ def test_multiple_time_stepping_of_the_substrate_attraction():
     for k in (1, 10):
         sim = facet_scene(R + 6e-9, 0.0, dt=5e-14, dashpot="lagged", A=A, soft_interval=k)
         sim.run(200000)
-        settled[k] = R - sim.state.x[0, 2]
+        settled[k] = R - sim.state.particles.x[0, 2]
         assert settled[k] == pytest.approx(expected, rel=1e-2)
         # At rest the impulses keep it trembling, within one impulse k dt F / m (5.6e-3 m/s at k = 10).
-        assert abs(sim.state.v[0, 2]) < (1e-5 if k == 1 else k * 5e-14 * 1e4 * expected / M)
+        assert abs(sim.state.particles.v[0, 2]) < (1e-5 if k == 1 else k * 5e-14 * 1e4 * expected / M)
         if k > 1:
             assert sim.counters()["substrate"] < 200000
     assert settled[10] == pytest.approx(settled[1], rel=1e-3)
@@ -256,7 +256,7 @@ def test_tip_force_under_multiple_time_stepping_is_the_force_not_the_impulse():
         forces = []
         for _ in range(12):
             sim.run(1)
-            forces.append(sim.state.tip_state[p.TS_F_RAW])
+            forces.append(sim.state.bodies.tip_state[p.TS_F_RAW])
         readings[k] = np.array(forces)
     assert readings[1][0] < 0.0  # adhesion pulls the tip down
     np.testing.assert_allclose(readings[5], readings[1], rtol=1e-12)
@@ -301,7 +301,7 @@ def test_pair_forces_match_a_naive_all_pairs_sum():
             if d < rc:
                 mag = hamaker_force(d, R, R, A, h0) + 0.5 * fmax * (1 - math.tanh(rate * (d - dc)))
                 f[i] += mag * (x[j] - x[i]) / d
-    np.testing.assert_allclose(sim.state.f, f, rtol=1e-10, atol=1e-12 * np.abs(f).max())
+    np.testing.assert_allclose(sim.state.particles.f, f, rtol=1e-10, atol=1e-12 * np.abs(f).max())
 
 
 def test_history_is_carried_across_neighbour_list_rebuilds():
@@ -317,8 +317,8 @@ def test_history_is_carried_across_neighbour_list_rebuilds():
         runs.append(sim)
     assert runs[0].counters()["neighbor_rebuilds"] > 20
     assert runs[1].counters()["neighbor_rebuilds"] == 0
-    np.testing.assert_allclose(runs[0].state.x, runs[1].state.x, rtol=0, atol=1e-20)
-    np.testing.assert_allclose(runs[0].state.w, runs[1].state.w, rtol=1e-12)
+    np.testing.assert_allclose(runs[0].state.particles.x, runs[1].state.particles.x, rtol=0, atol=1e-20)
+    np.testing.assert_allclose(runs[0].state.particles.w, runs[1].state.particles.w, rtol=1e-12)
 
 
 @settings(max_examples=8, deadline=None)
@@ -338,8 +338,8 @@ def test_random_configurations_conserve_momentum(seed, n):
     sim = Simulation(make_scene(tables, x, v=v, w=w, necks=necks))
     p0 = sim.momentum()
     sim.run(200)
-    scale = (sim.state.mass[:, None] * np.abs(sim.state.v)).sum() + np.abs(p0).sum()
-    assert np.all(np.isfinite(sim.state.x))
+    scale = (sim.state.particles.mass[:, None] * np.abs(sim.state.particles.v)).sum() + np.abs(p0).sum()
+    assert np.all(np.isfinite(sim.state.particles.x))
     assert np.linalg.norm(sim.momentum() - p0) <= 1e-12 * scale
 
 
@@ -367,8 +367,8 @@ def test_nonfinite_state_stops_with_a_diagnostic():
     with pytest.raises(RunError, match=r"primary [01] (became non-finite|ran away) at step \d+"):
         sim.run(100000)
     assert sim.step < 1000
-    assert sim.state.status[0] in (p.ST_NONFINITE, p.ST_RUNAWAY)
-    assert np.all(np.isfinite(sim.state.x))  # stopped while the state could still be written
+    assert sim.state.scratch.status[0] in (p.ST_NONFINITE, p.ST_RUNAWAY)
+    assert np.all(np.isfinite(sim.state.particles.x))  # stopped while the state could still be written
 
 
 def test_tabulated_soft_forces_match_the_exact_kernels():
@@ -384,11 +384,11 @@ def test_tabulated_soft_forces_match_the_exact_kernels():
     x = np.array(x)
     tables = {"run": {"dt": 5e-14, "r_verlet": 70e-9}, "vdw": {},
               "coating": {"f_coat_max": 1e-11, "f_coat_cutoff": 56e-9, "f_coat_drop_rate": 1.78571429e8}}
-    exact = Simulation(make_scene(tables, x)).state.f
+    exact = Simulation(make_scene(tables, x)).state.particles.f
     tables["run"]["soft_table"] = 65536
     scene = make_scene(tables, x)
     assert scene.has(p.SOFT_TABLE)
-    table = Simulation(scene).state.f
+    table = Simulation(scene).state.particles.f
     assert np.abs(table - exact).max() <= 1e-6 * np.abs(exact).max()
     with pytest.raises(DeckError, match="equal radii"):
         make_scene(tables, x, radius=np.linspace(R, 1.1 * R, len(x)))
@@ -405,7 +405,7 @@ def hamaker_approach(soft_interval, steps=10000, samples=12):
     out = []
     for _ in range(samples):
         sim.run(steps)
-        d = float(np.linalg.norm(sim.state.x[1] - sim.state.x[0]))
+        d = float(np.linalg.norm(sim.state.particles.x[1] - sim.state.particles.x[0]))
         out.append((d, sim.energies()["kinetic"], u0 - hamaker_energy(d, R, R, A, h0, rc)))
     return sim, np.array(out)
 
@@ -451,9 +451,9 @@ def test_contact_steps_skip_only_pairs_that_cannot_touch():
     skin, every = runs["skin"], runs["every step"]
     assert skin.counters()["neighbor_rebuilds"] > 10
     assert skin.counters()["contact"] > 0
-    assert np.abs(skin.state.x[5] - x[5]).max() > R  # the momentum reached the end of the row
-    np.testing.assert_array_equal(skin.state.x, every.state.x)
-    np.testing.assert_array_equal(skin.state.v, every.state.v)
+    assert np.abs(skin.state.particles.x[5] - x[5]).max() > R  # the momentum reached the end of the row
+    np.testing.assert_array_equal(skin.state.particles.x, every.state.particles.x)
+    np.testing.assert_array_equal(skin.state.particles.v, every.state.particles.v)
 
 
 def test_parallel_path_matches_the_serial_one():
@@ -484,9 +484,9 @@ def test_parallel_path_matches_the_serial_one():
     serial, parallel = runs
     assert serial.counters() == parallel.counters()
     assert serial.counters()["contact"] > 0 and serial.counters()["necks"] > 0
-    scale = np.abs(serial.state.x - x).max()
+    scale = np.abs(serial.state.particles.x - x).max()
     assert scale > 1e-12
-    assert np.abs(serial.state.x - parallel.state.x).max() < 1e-9 * scale
-    assert np.abs(serial.state.v - parallel.state.v).max() < 1e-9 * np.abs(serial.state.v).max()
+    assert np.abs(serial.state.particles.x - parallel.state.particles.x).max() < 1e-9 * scale
+    assert np.abs(serial.state.particles.v - parallel.state.particles.v).max() < 1e-9 * np.abs(serial.state.particles.v).max()
     e1, e2 = serial.energies(), parallel.energies()
     assert e2["total"] == pytest.approx(e1["total"], rel=1e-9)

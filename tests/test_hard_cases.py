@@ -98,18 +98,18 @@ def watch(sim: Simulation, n_steps: int, samples: int = 40, each=None) -> Watch:
     """Run ``n_steps`` in ``samples`` chunks, asserting a finite state at each, and keep the worst numbers;
     ``each(sim)`` is called after every chunk for the case's own checks."""
     e0 = sim.energies()
-    com = sim.state.x.mean(axis=0)
+    com = sim.state.particles.x.mean(axis=0)
     scale = energy_scale(e0)
     worst = 0.0
-    vmax = float(np.linalg.norm(sim.state.v, axis=1).max())
-    reach = float(np.linalg.norm(sim.state.x - com, axis=1).max())
+    vmax = float(np.linalg.norm(sim.state.particles.v, axis=1).max())
+    reach = float(np.linalg.norm(sim.state.particles.x - com, axis=1).max())
     done = 0
     e = e0
     for k in range(samples):
         n = (n_steps * (k + 1)) // samples - done
         sim.run(n)
         done += n
-        s = sim.state
+        s = sim.state.particles
         assert np.isfinite(s.x).all() and np.isfinite(s.v).all() and np.isfinite(s.w).all()
         e = sim.energies()
         assert all(math.isfinite(val) for val in e.values())
@@ -199,10 +199,10 @@ def test_gap_below_h0_or_zero_settles_at_the_vdw_equilibrium_overlap(gap):
     x = np.array([[0.0, 0.0, 0.0], [2 * R + gap, 0.0, 0.0]])
     sim = Simulation(make_scene({"run": {"dt": 5e-14}, "contact": {}, "vdw": VDW}, x))
     w = watch(sim, 60000, samples=20)
-    overlap = 2 * R - np.linalg.norm(sim.state.x[1] - sim.state.x[0])
+    overlap = 2 * R - np.linalg.norm(sim.state.particles.x[1] - sim.state.particles.x[0])
     assert overlap == pytest.approx(F_VDW_H0 / 1e4, rel=1e-6)
     assert w.max_speed < 5.0 and w.ledger_error < 2e-3
-    assert np.abs(sim.state.v).max() < 1e-6
+    assert np.abs(sim.state.particles.v).max() < 1e-6
 
 
 # -- time steps near the stability limit ----------------------------------------------------------------
@@ -294,7 +294,7 @@ def test_necks_of_1e7_n_per_m_at_5e_15_s_stay_stable():
     late = watch(sim, 10000)
     assert early.ledger_error < 2e-2 and late.ledger_error < 2e-2
     assert late.last["neck_elastic"] > 1e-3 * early.first["kinetic"]  # the necks really work
-    d = np.linalg.norm(np.diff(sim.state.x, axis=0), axis=1)
+    d = np.linalg.norm(np.diff(sim.state.particles.x, axis=0), axis=1)
     assert np.abs(d - 2 * R).max() < 1e-3 * R
 
 
@@ -321,7 +321,7 @@ def test_impact_at_100_m_s_on_a_primary_rebounds_with_momentum_conserved():
     assert result.ledger_error < 1e-3
     assert result.max_speed < 100.1  # vdW adds a few cm/s on the way in
     assert result.last["kinetic"] < result.first["kinetic"] and result.last["contact_elastic"] == 0.0
-    assert sim.state.x[1, 0] - sim.state.x[0, 0] > 2 * R  # they separated
+    assert sim.state.particles.x[1, 0] - sim.state.particles.x[0, 0] > 2 * R  # they separated
 
 
 def test_impact_at_100_m_s_on_the_substrate_rebounds_above_it():
@@ -333,10 +333,10 @@ def test_impact_at_100_m_s_on_the_substrate_rebounds_above_it():
     lowest = np.inf
     for _ in range(40):
         sim.run(50)
-        lowest = min(lowest, sim.state.x[0, 2])
+        lowest = min(lowest, sim.state.particles.x[0, 2])
     assert R - lowest < 0.02 * R
     e = sim.energies()
-    assert 0 < sim.state.v[0, 2] < 100.0 and np.abs(sim.state.w[0]).max() > 1e8
+    assert 0 < sim.state.particles.v[0, 2] < 100.0 and np.abs(sim.state.particles.w[0]).max() > 1e8
     assert abs(e["total"] - e0["total"]) < 1e-3 * energy_scale(e)
     assert e["dissipated"] > 0.1 * e0["kinetic"]
 
@@ -353,9 +353,9 @@ def test_impact_at_100_m_s_on_a_necked_chain_keeps_the_chain_whole():
     result = watch(sim, 20000)
     assert np.linalg.norm(sim.momentum() - p0) <= 1e-12 * np.linalg.norm(p0)
     assert result.ledger_error < 1e-3 and result.max_speed < 100.1
-    ext = np.linalg.norm(np.diff(sim.state.x[:5], axis=0), axis=1) - 2 * R
+    ext = np.linalg.norm(np.diff(sim.state.particles.x[:5], axis=0), axis=1) - 2 * R
     assert np.abs(ext).max() < 1e-3 * R
-    assert sim.state.v[:5, 0].mean() > 5.0  # the chain moves off with the momentum it received
+    assert sim.state.particles.v[:5, 0].mean() > 5.0  # the chain moves off with the momentum it received
 
 
 # -- long undamped run ------------------------------------------------------------------------------------
@@ -394,7 +394,7 @@ def test_jammed_compact_aggregate_stays_put():
     sim = Simulation(make_scene({"run": {"dt": 5e-14, "r_verlet": 70e-9}, "contact": {}, "vdw": {},
                                  "coating": coating}, x, v=v))
     result = watch(sim, 10000, samples=10)
-    assert np.linalg.norm(sim.state.x - x, axis=1).max() < 0.1 * R
+    assert np.linalg.norm(sim.state.particles.x - x, axis=1).max() < 0.1 * R
     assert result.ledger_error < 1e-3
     assert result.last["kinetic"] < 0.1 * result.first["kinetic"]
     assert result.max_speed < 10.0
@@ -419,15 +419,15 @@ def test_tip_presses_a_primary_into_the_substrate_and_lets_it_go():
 
     def on_axis(sim):
         s = sim.state
-        seen["apex"] = min(seen["apex"], s.P[p.TIP_Z0] + s.tip_state[p.TS_OFFSET])
-        seen["force"] = max(seen["force"], s.tip_state[p.TS_F_RAW])
-        assert abs(s.x[0, 0]) < 1e-3 * R and abs(s.x[0, 1]) < 1e-3 * R
+        seen["apex"] = min(seen["apex"], s.params.P[p.TIP_Z0] + s.bodies.tip_state[p.TS_OFFSET])
+        seen["force"] = max(seen["force"], s.bodies.tip_state[p.TS_F_RAW])
+        assert abs(s.particles.x[0, 0]) < 1e-3 * R and abs(s.particles.x[0, 1]) < 1e-3 * R
 
     result = watch(sim, 48000, samples=96, each=on_axis)
     assert seen["apex"] < 1.45 * R and seen["force"] > 2e-5
     assert result.max_speed < 3 * 20.0
     assert result.ledger_error < 1e-3
-    assert sim.state.tip_state[p.TS_OFFSET] > 0.0  # the tip came back up
+    assert sim.state.bodies.tip_state[p.TS_OFFSET] > 0.0  # the tip came back up
 
 
 def test_tip_squeezing_a_primary_by_more_than_half_its_radius_stops_with_a_diagnostic():
@@ -439,7 +439,7 @@ def test_tip_squeezing_a_primary_by_more_than_half_its_radius_stops_with_a_diagn
     text = str(err.value)
     assert "primary 0 was pressed into a rigid body" in text and "reduce tip.v_afm" in text
     assert named_step(text) == sim.step - 1
-    assert np.all(np.isfinite(sim.state.x))
+    assert np.all(np.isfinite(sim.state.particles.x))
 
 
 def test_tip_driven_through_a_primary_into_the_substrate_stops_or_holds_it(tmp_path):
@@ -472,10 +472,10 @@ def test_coating_ten_times_the_vdw_force_folds_a_chain_without_flying_off():
     sim = Simulation(make_scene({"run": {"dt": 5e-14, "r_verlet": 70e-9}, "contact": {}, "neck": {}, "vdw": {},
                                  "coating": coating}, x, necks=np.array([[0, 1], [5, 6]])))
     result = watch(sim, 60000, samples=30)
-    assert radius_of_gyration(sim.state.x) < 0.9 * radius_of_gyration(x)
+    assert radius_of_gyration(sim.state.particles.x) < 0.9 * radius_of_gyration(x)
     assert result.max_speed < 100.0 and result.max_reach < 5 * R
     assert result.ledger_error < 1e-3
-    assert sim.state.neck_alive.all()
+    assert sim.state.necks.alive.all()
 
 
 # -- necks breaking ---------------------------------------------------------------------------------------
@@ -496,11 +496,11 @@ def test_every_neck_breaking_in_one_step_leaves_a_stable_loose_cube():
     """All 26 necks of a 3x3x3 cube break in the first step: the cube falls apart into a contact pile without
     a jump (finite, momentum exact, nobody faster than the start, nobody gone)."""
     sim, necks = cube_with_necks_that_break_at_once(2.5e-14)
-    v_start = float(np.linalg.norm(sim.state.v, axis=1).max())
+    v_start = float(np.linalg.norm(sim.state.particles.v, axis=1).max())
     p0 = sim.momentum()
     sim.run(1)
     s = sim.state
-    assert s.neck_alive.sum() == 0 and (s.neck_break_step == 1).all() and (s.neck_break_mode == 5).all()
+    assert s.necks.alive.sum() == 0 and (s.necks.break_step == 1).all() and (s.necks.break_mode == 5).all()
     assert sim.counters()["necks_broken"] == len(necks) == 26
     assert sim.energies()["dissipated_fracture"] > 0.0
     result = watch(sim, 10000, samples=10)
@@ -539,7 +539,7 @@ def test_primary_heading_out_of_the_generate_box_is_kept_in(tmp_path):
     slack = 1000.0 * 5e-14
     for _ in range(400):
         sim.run(10)
-        assert (np.abs(sim.state.x) + R <= half + slack).all()
+        assert (np.abs(sim.state.particles.x) + R <= half + slack).all()
     assert sim.counters()["walls"] >= 3
     assert sim.energies()["kinetic"] == pytest.approx(e0, rel=1e-12)
 
@@ -553,9 +553,9 @@ def test_single_primary_with_every_pair_effect_moves_ballistically():
     e0 = sim.energies()
     sim.run(5000)
     t = 5000 * 5e-14
-    np.testing.assert_allclose(sim.state.x[0], [1e-9 + 3 * t, 2e-9 - 4 * t, 3e-9 + 12 * t], rtol=1e-12)
-    assert sim.state.v[0].tolist() == [3.0, -4.0, 12.0] and sim.state.w[0].tolist() == [1e8, 0.0, 0.0]
-    assert sim.energies()["total"] == e0["total"] and not sim.state.f.any()
+    np.testing.assert_allclose(sim.state.particles.x[0], [1e-9 + 3 * t, 2e-9 - 4 * t, 3e-9 + 12 * t], rtol=1e-12)
+    assert sim.state.particles.v[0].tolist() == [3.0, -4.0, 12.0] and sim.state.particles.w[0].tolist() == [1e8, 0.0, 0.0]
+    assert sim.energies()["total"] == e0["total"] and not sim.state.particles.f.any()
 
 
 def test_single_primary_deck_runs_to_completion(tmp_path):
@@ -594,9 +594,9 @@ def test_two_disconnected_parts_a_millimetre_apart_each_stay_whole():
                                 x, v=v, w=w, necks=necks.necks))
     p0 = sim.momentum()
     result = watch(sim, 20000, samples=10)
-    assert sim.state.neck_alive.all() and result.ledger_error < 1e-3
+    assert sim.state.necks.alive.all() and result.ledger_error < 1e-3
     for part in (slice(0, 3), slice(3, 6)):
-        d = np.linalg.norm(sim.state.x[part][:, None] - sim.state.x[part][None], axis=-1)
+        d = np.linalg.norm(sim.state.particles.x[part][:, None] - sim.state.particles.x[part][None], axis=-1)
         d0 = np.linalg.norm(x[part][:, None] - x[part][None], axis=-1)
         assert np.abs(d - d0).max() < 1e-2 * R
     assert np.linalg.norm(sim.momentum() - p0) <= 1e-12 * M * 30
@@ -625,14 +625,14 @@ def test_infinite_velocity_is_caught_in_the_step_it_appears_naming_the_primary()
     sim = Simulation(make_scene({"run": {"dt": 5e-14, "r_verlet": 70e-9}, "contact": {}, "vdw": {}}, x,
                                 v=np.ones((5, 3))))
     sim.run(100)
-    sim.state.v[3, 1] = np.inf
+    sim.state.particles.v[3, 1] = np.inf
     with pytest.raises(RunError) as err:
         sim.run(100)
     text = str(err.value)
     assert sim.step == 101 and named_step(text) == 100
     assert "non-finite" in text and re.search(r"primar(?:y|ies) (\d+)", text).group(1) == "3"
     assert "sootdem check" in text
-    assert np.isfinite(np.delete(sim.state.x, 3, axis=0)).all()
+    assert np.isfinite(np.delete(sim.state.particles.x, 3, axis=0)).all()
 
 
 def chain_with_a_nan(where: str):
@@ -643,12 +643,12 @@ def chain_with_a_nan(where: str):
                                 necks=chain_necks(n)))
     sim.run(50)
     if where == "position":
-        sim.state.x[4, 2] = np.nan
+        sim.state.particles.x[4, 2] = np.nan
         return sim, {4}
     if where == "spin":
-        sim.state.w[2, 0] = np.nan
+        sim.state.particles.w[2, 0] = np.nan
         return sim, {2}
-    sim.state.neck_hist[1, 1, 0] = np.nan  # neck 1 joins primaries 1 and 2
+    sim.state.necks.hist[1, 1, 0] = np.nan  # neck 1 joins primaries 1 and 2
     return sim, {1, 2}
 
 
@@ -661,7 +661,7 @@ def test_nan_in_a_bonded_chain_is_caught_in_the_step_it_appears(where):
         sim.run(1000)
     text = str(err.value)
     assert sim.step == 51 and named_step(text) == 50
-    s = sim.state
+    s = sim.state.particles
     assert any(not np.isfinite(np.concatenate([s.x[i], s.v[i], s.w[i]])).all() for i in named_primaries(text))
 
 
@@ -702,7 +702,7 @@ def test_nan_growing_out_of_an_unstable_step_is_caught_in_the_step_it_appears():
                                 necks=chain_necks(2)))
     with pytest.raises(RunError) as err:
         for _ in range(10000):
-            s = sim.state
+            s = sim.state.particles
             assert np.isfinite(s.x).all() and np.isfinite(s.v).all() and np.isfinite(s.w).all()
             sim.run(1)
     text = str(err.value)
@@ -718,7 +718,7 @@ def test_runaway_primary_stops_the_run_before_its_state_turns_non_finite():
     sim = Simulation(make_scene({"run": {"dt": dt}, "neck": bond(1e5)}, chain(2), v=v, w=w, necks=chain_necks(2)))
     with pytest.raises(RunError, match=r"primary [01] ran away at step \d+ .*max_speed.*reduce run.dt"):
         sim.run(10000)
-    s = sim.state
+    s = sim.state.particles
     assert np.isfinite(s.x).all() and np.isfinite(s.v).all()
     assert np.linalg.norm(s.v, axis=1).max() > 1e4
 

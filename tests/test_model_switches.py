@@ -70,7 +70,7 @@ def _twisted_neck(torsion):
     spin = []
     for _ in range(50):
         sim.run(10)
-        spin.append(np.dot(sim.state.w[0] - sim.state.w[1], N_OBLIQUE))
+        spin.append(np.dot(sim.state.particles.w[0] - sim.state.particles.w[1], N_OBLIQUE))
     return sim, np.array(spin)
 
 
@@ -78,8 +78,8 @@ def test_torsion_reference_turns_the_neck_torsion_spring_into_bending():
     n = -N_OBLIQUE   # the contact normal, from 1 to 0
     fixed, spin_fixed = _twisted_neck("corrected")
     ref, spin_ref = _twisted_neck("reference")
-    xi_fixed = fixed.state.neck_hist[0, 2]
-    xi_ref = ref.state.neck_hist[0, 2]
+    xi_fixed = fixed.state.necks.hist[0, 2]
+    xi_ref = ref.state.necks.hist[0, 2]
     # Corrected: the torsion spring lies on the normal, and the twist oscillates (the spin reverses).
     assert np.linalg.norm(np.cross(xi_fixed, n)) < 1e-9 * np.linalg.norm(xi_fixed)
     assert spin_fixed.max() > 0.5e8
@@ -100,7 +100,7 @@ def test_torsion_reference_spring_length_only_grows():
                      threads=1)
     for _ in range(60):
         sim.run(5)
-        lengths.append(np.linalg.norm(sim.state.neck_hist[0, 2]))
+        lengths.append(np.linalg.norm(sim.state.necks.hist[0, 2]))
     # (up to round-off once the damped twist has stopped)
     assert np.all(np.diff(lengths) >= -1e-12 * lengths[-1])
     assert lengths[-1] > 1.001 * lengths[0]
@@ -112,8 +112,8 @@ def test_torsion_reference_acts_on_contacts_and_facets_too():
     w = np.array([1e7 * N_OBLIQUE, [0.0, 0.0, 0.0]])
     for torsion, on_normal in (("corrected", True), ("reference", False)):
         sim = _run({"run": {"dt": 1e-13}, "contact": {}, "model": {"torsion": torsion}}, x, w=w, steps=5)
-        slot = int(np.nonzero(sim.state.nbr[sim.state.row_start[0]:sim.state.row_start[1]] == 1)[0][0])
-        xi = sim.state.hist[sim.state.row_start[0] + slot, 2]
+        slot = int(np.nonzero(sim.state.pairs.nbr[sim.state.pairs.row_start[0]:sim.state.pairs.row_start[1]] == 1)[0][0])
+        xi = sim.state.pairs.hist[sim.state.pairs.row_start[0] + slot, 2]
         assert np.linalg.norm(xi) > 0.0
         sin = np.linalg.norm(np.cross(xi, N_OBLIQUE)) / np.linalg.norm(xi)
         assert (sin < 1e-9) if on_normal else (sin > 0.5), sin
@@ -124,7 +124,7 @@ def test_torsion_reference_acts_on_contacts_and_facets_too():
         sim = _run({"run": {"dt": 1e-13}, "substrate": {"A": 0.0}, "model": {"torsion": torsion}},
                    (np.array([3.5e-7, 0.0, 0.0]) + (R - 5e-10) * n_edge)[None, :], w=(1e7 * n_edge)[None, :],
                    steps=5, substrate_tris=substrate_triangles(7e-7))
-        xi = sim.state.body_hist[0, 0, 2]
+        xi = sim.state.bodies.hist[0, 0, 2]
         assert np.linalg.norm(xi) > 0.0
         sin = np.linalg.norm(np.cross(xi, n_edge)) / np.linalg.norm(xi)
         assert (sin < 1e-9) if on_normal else (sin > 0.5), sin
@@ -138,9 +138,9 @@ def test_torsion_reference_leaves_motion_without_twist_bit_identical():
     w = np.array([[0.0, 0.0, 1e8], [0.0, 0.0, 0.0]])
     a = _run({"run": {"dt": 1e-13}, "contact": {}}, x, v=v, w=w, steps=100)
     b = _run({"run": {"dt": 1e-13}, "contact": {}, "model": {"torsion": "reference"}}, x, v=v, w=w, steps=100)
-    assert np.array_equal(a.state.x, b.state.x)
-    assert np.array_equal(a.state.w, b.state.w)
-    assert np.array_equal(a.state.hist, b.state.hist)
+    assert np.array_equal(a.state.particles.x, b.state.particles.x)
+    assert np.array_equal(a.state.particles.w, b.state.particles.w)
+    assert np.array_equal(a.state.pairs.hist, b.state.pairs.hist)
 
 
 # --- model.coulomb_limit and model.spring_order: the shared shear routine ------------------------------
@@ -198,15 +198,15 @@ def test_rolling_arm_reference_scales_only_the_rolling_torque():
     a = Simulation(make_scene({"run": {"dt": 1e-13}, "contact": only_rolling}, x, w=w), threads=1)
     b = Simulation(make_scene({"run": {"dt": 1e-13}, "contact": only_rolling, "model": {"rolling_arm": "reference"}},
                               x, w=w), threads=1)
-    assert np.array_equal(a.state.f, b.state.f)
-    assert np.linalg.norm(a.state.tq[0]) > 0.0
-    np.testing.assert_allclose(b.state.tq, a.state.tq * R / (R - 0.5 * delta), rtol=1e-13)
+    assert np.array_equal(a.state.particles.f, b.state.particles.f)
+    assert np.linalg.norm(a.state.particles.tq[0]) > 0.0
+    np.testing.assert_allclose(b.state.particles.tq, a.state.particles.tq * R / (R - 0.5 * delta), rtol=1e-13)
     # Sliding and torsion torques keep their arms.
     sliding = dict(only_rolling, gamma_r=0.0, gamma_t=1e-9, gamma_o=2.5e-10)
     a = Simulation(make_scene({"run": {"dt": 1e-13}, "contact": sliding}, x, w=w), threads=1)
     b = Simulation(make_scene({"run": {"dt": 1e-13}, "contact": sliding, "model": {"rolling_arm": "reference"}},
                               x, w=w), threads=1)
-    assert np.array_equal(a.state.tq, b.state.tq)
+    assert np.array_equal(a.state.particles.tq, b.state.particles.tq)
 
 
 # --- model.triangle_test ----------------------------------------------------------------------------------
@@ -246,23 +246,23 @@ def test_facet_vdw_reference_pulls_once_per_facet():
     a = Simulation(make_scene(tables, x, substrate_tris=tris), threads=1)
     b = Simulation(make_scene(_with_model(tables, facet_vdw="reference") | {"substrate": {"A": 1e-19}}, x,
                               substrate_tris=tris), threads=1)
-    assert b.state.fs[0, 2] == pytest.approx(2.0 * a.state.fs[0, 2], rel=1e-12)
+    assert b.state.particles.fs[0, 2] == pytest.approx(2.0 * a.state.particles.fs[0, 2], rel=1e-12)
     # Away from the diagonal the other facet pulls sideways toward its nearest edge point.
     x = np.array([[2e-8, 0.0, R + h]])
     a = Simulation(make_scene(tables, x, substrate_tris=tris), threads=1)
     b = Simulation(make_scene(_with_model(tables, facet_vdw="reference") | {"substrate": {"A": 1e-19}}, x,
                               substrate_tris=tris), threads=1)
-    fz = a.state.fs[0, 2]
-    assert np.all(np.abs(a.state.fs[0, :2]) < 1e-12 * abs(fz))
-    assert b.state.fs[0, 0] < -1e-3 * abs(fz) and b.state.fs[0, 1] > 1e-3 * abs(fz)   # toward the diagonal
-    assert b.state.fs[0, 2] < fz < 0.0
+    fz = a.state.particles.fs[0, 2]
+    assert np.all(np.abs(a.state.particles.fs[0, :2]) < 1e-12 * abs(fz))
+    assert b.state.particles.fs[0, 0] < -1e-3 * abs(fz) and b.state.particles.fs[0, 1] > 1e-3 * abs(fz)   # toward the diagonal
+    assert b.state.particles.fs[0, 2] < fz < 0.0
     # Contacts stay one per body: without van der Waals the switch changes nothing.
     x = np.array([[1e-8, 1e-8, R - 1e-10]])
     v = np.array([[0.3, 0.1, -0.5]])
     a = _run({"run": {"dt": 1e-13}, "substrate": {"A": 0.0}}, x, v=v, steps=50, substrate_tris=tris)
     b = _run({"run": {"dt": 1e-13}, "substrate": {"A": 0.0}, "model": {"facet_vdw": "reference"}}, x, v=v,
              steps=50, substrate_tris=tris)
-    assert np.array_equal(a.state.x, b.state.x) and np.array_equal(a.state.w, b.state.w)
+    assert np.array_equal(a.state.particles.x, b.state.particles.x) and np.array_equal(a.state.particles.w, b.state.particles.w)
 
 
 # --- model.first_step -----------------------------------------------------------------------------------
@@ -273,17 +273,17 @@ def test_first_step_reference_advances_the_springs_at_the_start():
     tables = {"run": {"dt": 1e-13}, "contact": {}}
     a = Simulation(make_scene(tables, x, v=v), threads=1)
     b = Simulation(make_scene(_with_model(tables, first_step="reference") | {"contact": {}}, x, v=v), threads=1)
-    assert not a.state.hist.any()
+    assert not a.state.pairs.hist.any()
     # Two evaluations at x_0, each advancing the sliding spring by v dt: with v_0 and with v_-1/2.
-    slot = a.state.row_start[0]
-    assert np.linalg.norm(b.state.hist[slot, 0]) > 1.9 * 0.5 * 1e-13 * (1 - N_OBLIQUE[2] ** 2) ** 0.5
-    assert not np.array_equal(a.state.v, b.state.v)
+    slot = a.state.pairs.row_start[0]
+    assert np.linalg.norm(b.state.pairs.hist[slot, 0]) > 1.9 * 0.5 * 1e-13 * (1 - N_OBLIQUE[2] ** 2) ** 0.5
+    assert not np.array_equal(a.state.particles.v, b.state.particles.v)
     # Without any force at the start (a gap), the two starts are the same, bit for bit.
     x = np.array([[0.0, 0.0, 0.0], [0.0, 2.00001 * R, 0.0]])
     v = np.array([[0.3, 1.0, 0.0], [0.0, 0.0, 0.0]])
     a = _run(tables, x, v=v, steps=100)
     b = _run(_with_model(tables, first_step="reference") | {"contact": {}}, x, v=v, steps=100)
-    assert np.array_equal(a.state.x, b.state.x) and np.array_equal(a.state.v, b.state.v)
+    assert np.array_equal(a.state.particles.x, b.state.particles.x) and np.array_equal(a.state.particles.v, b.state.particles.v)
 
 
 # --- model.neck_reach -----------------------------------------------------------------------------------
@@ -295,11 +295,11 @@ def test_neck_reach_reference_drops_necks_beyond_r_verlet():
         a = Simulation(make_scene(tables, x, necks=np.array([[0, 1]])), threads=1)
         b = Simulation(make_scene(_with_model(tables, neck_reach="reference") | {"neck": {}}, x,
                                   necks=np.array([[0, 1]])), threads=1)
-        assert np.linalg.norm(a.state.f[0]) > 0.0
+        assert np.linalg.norm(a.state.particles.f[0]) > 0.0
         if acts:
-            assert np.array_equal(a.state.f, b.state.f)
+            assert np.array_equal(a.state.particles.f, b.state.particles.f)
         else:
-            assert not b.state.f.any()
+            assert not b.state.particles.f.any()
 
 
 # --- model.physics and the neck energy convention -------------------------------------------------------

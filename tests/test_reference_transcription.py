@@ -159,7 +159,7 @@ def engine_run(x, v, w, contact, steps, dt, physics, bonds=None, bond=None):
     sim = Simulation(make_scene(tables, np.array(x, float), v=np.array(v, float), w=np.array(w, float),
                                 r_part=R, rho=RHO, **kw), threads=1)
     sim.run(steps)
-    s = sim.state
+    s = sim.state.particles
     # The engine stores full-step velocities; the leapfrog's half-step ones are half a kick behind.
     v_half = s.v - 0.5 * dt * s.f / s.mass[:, None]
     w_half = s.w - 0.5 * dt * s.tq / s.inertia[:, None]
@@ -256,4 +256,4 @@ def test_reference_q2_head_on_depends_on_round_off():
               "model": {"physics": "reference", "coulomb_limit": "corrected"}}
     sim = Simulation(make_scene(tables, x0, v=np.array(setup["v"], float), r_part=R, rho=RHO), threads=1)
     sim.run(setup["steps"])
-    assert _rel(sim.state.x - x0, t.x - x0, t.x - x0) < 1e-10
+    assert _rel(sim.state.particles.x - x0, t.x - x0, t.x - x0) < 1e-10

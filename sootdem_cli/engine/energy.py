@@ -64,8 +64,14 @@ def neck_terms(k, x, radius, neck_ij, neck_hist, P):
 
 
 @njit(**KERNEL)
-def stored_energies(x, v, w, radius, mass, inertia, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive,
-                    sub_tris, tip_tris, body_hist, tip_state, P, IP):
+def stored_energies(particles, pairs, necks, bodies, params):
+    x, v, w, radius, mass, inertia = particles.x, particles.v, particles.w, particles.radius, particles.mass, \
+        particles.inertia
+    row_start, nbr, hist, pstate = pairs.row_start, pairs.nbr, pairs.hist, pairs.pstate
+    neck_ij, neck_hist, neck_alive = necks.ij, necks.hist, necks.alive
+    sub_tris, tip_tris, body_hist, tip_state = bodies.sub_tris, bodies.tip_tris, bodies.hist, bodies.tip_state
+    P = params.P
+    IP = params.IP
     out = np.zeros(len(STORED_NAMES))
     n = x.shape[0]
     flags = IP[p.FLAGS]
@@ -110,12 +116,14 @@ def stored_energies(x, v, w, radius, mass, inertia, row_start, nbr, hist, pstate
 
 
 @njit(**KERNEL)
-def neck_energies(x, radius, neck_ij, neck_hist, neck_alive, P):
+def neck_energies(particles, necks, params):
     """Per-neck elastic energies (K, 5): tensile normal, compressive normal, tangential, rolling, torsional.
 
     True elastic energies 1/2 k xi^2 (the reference's dumps omit the 1/2, quirk 4). The normal spring is
     split by sign so that compression is reported instead of dropped (quirk 15).
     """
+    x, radius, P = particles.x, particles.radius, params.P
+    neck_ij, neck_hist, neck_alive = necks.ij, necks.hist, necks.alive
     K = neck_ij.shape[0]
     out = np.zeros((K, 5))
     for k in range(K):

@@ -298,20 +298,23 @@ def sphere_range(lo, hi, x, v, vp, radius, cx, cy, cz, R, P, lagged, f, acc, cnt
 
 
 @njit(**KERNEL)
-def unary_range(lo, hi, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, body_touch, tip_state, sphere, P, IP,
-                dt, soft_weight, f, fs, tq, acc, cnt):
-    flags = IP[p.FLAGS]
+def unary_range(lo, hi, x, v, w, vp, wp, radius, bodies, params, sphere, dt, soft_weight, f, fs, tq, acc, cnt):
+    """The effects that act on each primary alone (substrate, tip, coating sphere) on primaries lo..hi-1.
+    (Arrays rather than the Particles record: a call increments the reference count of every array it passes.)"""
+    P = params.P
+    flags = params.IP[p.FLAGS]
     lagged = (flags & p.LAGGED_DASHPOTS) != 0
     if (flags & p.EFF_SUBSTRATE) != 0:
-        body_range(lo, hi, x, v, w, vp, wp, radius, sub_tris, 0.0, 0.0, body_hist[0], body_touch[0], P, p.SUBSTRATE,
-                   P[p.SUB_A], P[p.SUB_H0], (flags & p.SUBSTRATE_VDW) != 0, P[p.SCOAT_FMAX], P[p.SCOAT_CUT],
-                   P[p.SCOAT_RATE], (flags & p.EFF_SURF_COAT) != 0, flags, dt, soft_weight, f, fs, tq, acc, cnt,
-                   False)
+        body_range(lo, hi, x, v, w, vp, wp, radius, bodies.sub_tris, 0.0, 0.0, bodies.hist[0], bodies.touch[0], P,
+                   p.SUBSTRATE, P[p.SUB_A], P[p.SUB_H0], (flags & p.SUBSTRATE_VDW) != 0, P[p.SCOAT_FMAX],
+                   P[p.SCOAT_CUT], P[p.SCOAT_RATE], (flags & p.EFF_SURF_COAT) != 0, flags, dt, soft_weight, f, fs, tq,
+                   acc, cnt, False)
         if (flags & p.EFF_SURF_COAT) != 0 and soft_weight != 0.0:
             cnt[p.C_SURF_COAT] += hi - lo
     if (flags & p.EFF_TIP) != 0:
-        body_range(lo, hi, x, v, w, vp, wp, radius, tip_tris, tip_state[p.TS_OFFSET], tip_state[p.TS_VZ],
-                   body_hist[1], body_touch[1], P, p.TIP, P[p.TIP_A], P[p.TIP_H0], (flags & p.TIP_VDW) != 0,
+        tip_state = bodies.tip_state
+        body_range(lo, hi, x, v, w, vp, wp, radius, bodies.tip_tris, tip_state[p.TS_OFFSET], tip_state[p.TS_VZ],
+                   bodies.hist[1], bodies.touch[1], P, p.TIP, P[p.TIP_A], P[p.TIP_H0], (flags & p.TIP_VDW) != 0,
                    0.0, 1.0, 1.0, False, flags, dt, soft_weight, f, fs, tq, acc, cnt, True)
     if (flags & p.EFF_SPHERE) != 0:
         sphere_range(lo, hi, x, v, vp, radius, sphere[0], sphere[1], sphere[2], sphere[3], P, lagged, f, acc, cnt)
@@ -374,37 +377,47 @@ def add_soft_forces(lo, hi, soft_weight, f, fs):
 
 # Inlined into the time loop: a call to a compiled function increments and decrements the reference count
 # of every array it passes on (an atomic operation each); at 150 primaries the two call levels above the
-# kernels cost 1.3 us a step, as much as integrating the primaries. (Calls with more than 30 arguments cannot
-# be inlined, hence the argument tuples of evaluate_forces.)
+# kernels cost 1.3 us a step, as much as integrating the primaries.
 @njit(**KERNEL, inline="always")
-def forces_serial(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive, sub_tris,
-                  tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, fs, tq, acc, cnt):
+def forces_serial(particles, pairs, necks, bodies, params, scratch, vp, wp, t, dt, soft_weight):
+    """Every active effect into particles.f, .tq and (unless soft_weight is 0) .fs; the dashpots see the
+    velocities vp, wp."""
+    x, v, w, radius, f, fs, tq = particles.x, particles.v, particles.w, particles.radius, particles.f, particles.fs, \
+        particles.tq
+    P = params.P
+    IP = params.IP
     n = x.shape[0]
     flags = IP[p.FLAGS]
     f[:, :] = 0.0
     tq[:, :] = 0.0
     if soft_weight != 0.0:
         fs[:, :] = 0.0
-    acc0 = acc[0]
-    cnt0 = cnt[0]
-    pair_rows(0, n, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt, soft_weight, f, fs, tq,
-              acc0, cnt0)
+    acc0 = scratch.acc[0]
+    cnt0 = scratch.cnt[0]
+    pair_rows(0, n, x, v, w, vp, wp, radius, pairs.row_start, pairs.nbr, pairs.hist, pairs.pstate, P, flags, dt,
+              soft_weight, f, fs, tq, acc0, cnt0)
     if (flags & p.EFF_NECK) != 0:
-        neck_range(0, neck_ij.shape[0], x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P,
-                   flags, dt, f, tq, acc0, cnt0)
+        neck_range(0, necks.ij.shape[0], x, v, w, vp, wp, radius, necks.ij, necks.hist, necks.alive, P, flags, dt, f,
+                   tq, acc0, cnt0)
     if (flags & (p.EFF_SUBSTRATE | p.EFF_TIP | p.EFF_SPHERE)) != 0:
         sphere = sphere_geometry(x, P, IP, t) if (flags & p.EFF_SPHERE) != 0 else _NO_SPHERE
-        unary_range(0, n, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, body_touch, tip_state, sphere, P,
-                    IP, dt, soft_weight, f, fs, tq, acc0, cnt0)
+        unary_range(0, n, x, v, w, vp, wp, radius, bodies, params, sphere, dt, soft_weight, f, fs, tq, acc0, cnt0)
     if (flags & p.EFF_APPLIED) != 0:
         applied_force(x, vp, P, IP, f, acc0, cnt0)
     add_soft_forces(0, n, soft_weight, f, fs)
 
 
 @njit(**KERNEL, parallel=True)
-def forces_parallel(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive, sub_tris,
-                    tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, fs, tq, fbuf, tqbuf,
-                    fsbuf, chunk_rows, neck_chunks, acc, cnt):
+def forces_parallel(particles, pairs, necks, bodies, params, scratch, vp, wp, t, dt, soft_weight):
+    """forces_serial split into chunks, each with its own force buffers, summed afterwards."""
+    # The parallel regions capture arrays, not records: unpacked once here.
+    x, v, w, radius, f, fs, tq = particles.x, particles.v, particles.w, particles.radius, particles.f, particles.fs, \
+        particles.tq
+    row_start, nbr, hist, pstate, chunk_rows = pairs
+    neck_ij, neck_hist, neck_alive, neck_chunks = necks.ij, necks.hist, necks.alive, necks.chunks
+    fbuf, tqbuf, fsbuf, acc, cnt = scratch.fbuf, scratch.tqbuf, scratch.fsbuf, scratch.acc, scratch.cnt
+    P = params.P
+    IP = params.IP
     n = x.shape[0]
     soft = soft_weight != 0.0
     flags = IP[p.FLAGS]
@@ -440,8 +453,8 @@ def forces_parallel(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_
     if (flags & (p.EFF_SUBSTRATE | p.EFF_TIP | p.EFF_SPHERE)) != 0:
         for c in prange(n_chunks):
             lo, hi = primary_range(n, c, n_chunks)
-            unary_range(lo, hi, x, v, w, vp, wp, radius, sub_tris, tip_tris, body_hist, body_touch, tip_state, sphere,
-                        P, IP, dt, soft_weight, f, fs, tq, acc[c], cnt[c])
+            unary_range(lo, hi, x, v, w, vp, wp, radius, bodies, params, sphere, dt, soft_weight, f, fs, tq, acc[c],
+                        cnt[c])
     if (flags & p.EFF_APPLIED) != 0:
         applied_force(x, vp, P, IP, f, acc[0], cnt[0])
     if soft:

@@ -28,6 +28,7 @@ MAX_BODY_OVERLAP = 0.5
 from sootdem_cli.engine.energy import neck_terms
 from sootdem_cli.engine.kernels.pair import log_cosh
 from sootdem_cli.engine.neighbors import BONDED, TOUCHING, build, find_slot
+from sootdem_cli.engine.records import Pairs
 
 
 @njit(**KERNEL)
@@ -52,13 +53,16 @@ def contact_reach(P, IP):
 
 
 @njit(**KERNEL)
-def rebuild_lists(x, radius, x_ref, row_start, nbr, hist, pstate, neck_ij, neck_alive, P, IP, n_chunks):
+def rebuild_lists(particles, pairs, necks, params, n_chunks):
     """New neighbour list (history carried) from the current positions, which become the reference of the
-    skin test. Returns the list (row_start, nbr, hist, pstate, chunk_rows)."""
-    out = build(x, radius, P[p.LIST_RADIUS], contact_reach(P, IP), row_start, nbr, hist, pstate, neck_ij, neck_alive,
-                n_chunks)
-    x_ref[:, :] = x
-    return out
+    skin test."""
+    x = particles.x
+    P = params.P
+    row_start, nbr, hist, pstate, chunk_rows = build(x, particles.radius, P[p.LIST_RADIUS],
+                                                     contact_reach(P, params.IP), pairs.row_start, pairs.nbr,
+                                                     pairs.hist, pairs.pstate, necks.ij, necks.alive, n_chunks)
+    particles.x_ref[:, :] = x
+    return Pairs(row_start, nbr, hist, pstate, chunk_rows)
 
 
 @njit(**KERNEL)
@@ -75,29 +79,29 @@ def soft_weight_at(step, interval):
 
 
 @njit(**KERNEL, inline="always")
-def step_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive,
-                sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, fs, tq, split,
-                books, weight):
-    """Forces at the current state; ``dt`` advances the springs (0 for the evaluation before the first step),
-    ``soft_weight`` multiplies the soft pair forces (see soft_weight_at). ``split`` = (fbuf, tqbuf,
-    fsbuf, chunk_rows, neck_chunks), the parallel work split; ``books`` = (acc, cnt, ledger, counters). Inlined into
-    the time loop (forces.forces_serial says why); ``evaluate_forces`` is the same as a compiled call.
+def step_forces(use_parallel, particles, pairs, necks, bodies, params, books, scratch, vp, wp, t, dt, soft_weight,
+                weight):
+    """Forces at the current state, the dashpots seeing the velocities vp, wp; ``dt`` advances the springs
+    (0 for the evaluation before the first step), ``soft_weight`` multiplies the soft pair forces (see
+    soft_weight_at). Inlined into the time loop (forces.forces_serial says why); ``evaluate_forces`` is the
+    same as a compiled call.
 
     Powers (damping, external work) are integrated with the trapezoid rule that velocity Verlet implies:
     a force acts through two half-kicks, so its power counts dt/2 at the first evaluation (weight 0.5) and dt
     at every step, and the output subtracts the half-kick still to come (params.L_*_POWER).
     """
-    fbuf, tqbuf, fsbuf, chunk_rows, neck_chunks = split
-    acc, cnt, ledger, counters = books
+    acc = scratch.acc
+    cnt = scratch.cnt
+    ledger = books.ledger
+    counters = books.counters
+    tip_state = bodies.tip_state
+    P = params.P
     acc[:, :] = 0.0
     cnt[:, :] = 0
     if use_parallel:
-        forces_parallel(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive, sub_tris,
-                        tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, fs, tq, fbuf,
-                        tqbuf, fsbuf, chunk_rows, neck_chunks, acc, cnt)
+        forces_parallel(particles, pairs, necks, bodies, params, scratch, vp, wp, t, dt, soft_weight)
     else:
-        forces_serial(x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive, sub_tris,
-                      tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, fs, tq, acc, cnt)
+        forces_serial(particles, pairs, necks, bodies, params, scratch, vp, wp, t, dt, soft_weight)
     tip_fz = 0.0
     tip_soft_fz = 0.0
     damping = 0.0
@@ -134,14 +138,12 @@ def step_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pst
 
 
 @njit(**KERNEL)
-def evaluate_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive,
-                    sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f, fs, tq, split,
-                    books, weight):
+def evaluate_forces(use_parallel, particles, pairs, necks, bodies, params, books, scratch, vp, wp, t, dt, soft_weight,
+                    weight):
     """step_forces as a compiled call: the evaluation before the first step and the one after necks break
     (rare, so one compiled copy serves them instead of a second inlined one)."""
-    return step_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist,
-                       neck_alive, sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP, t, dt, soft_weight, f,
-                       fs, tq, split, books, weight)
+    return step_forces(use_parallel, particles, pairs, necks, bodies, params, books, scratch, vp, wp, t, dt,
+                       soft_weight, weight)
 
 
 @njit(**KERNEL, inline="always")
@@ -205,7 +207,10 @@ def kick_check(lo, hi, x, v, w, f, tq, radius, inv_mass, inv_inertia, dt, use_wa
 
 
 @njit(**KERNEL, parallel=True)
-def kick_drift_parallel(n_chunks, x, v, w, vp, wp, f, fs, tq, inv_mass, inv_inertia, x_ref, dt, soft_change):
+def kick_drift_parallel(n_chunks, particles, dt, soft_change):
+    x, v, w, vp, wp, f, fs, tq = particles.x, particles.v, particles.w, particles.vp, particles.wp, particles.f, \
+        particles.fs, particles.tq
+    inv_mass, inv_inertia, x_ref = particles.inv_mass, particles.inv_inertia, particles.x_ref
     n = x.shape[0]
     moved = np.zeros(n_chunks)
     for c in prange(n_chunks):
@@ -215,7 +220,9 @@ def kick_drift_parallel(n_chunks, x, v, w, vp, wp, f, fs, tq, inv_mass, inv_iner
 
 
 @njit(**KERNEL, parallel=True)
-def kick_check_parallel(n_chunks, x, v, w, f, tq, radius, inv_mass, inv_inertia, dt, use_walls, box, max_speed2):
+def kick_check_parallel(n_chunks, particles, dt, use_walls, box, max_speed2):
+    x, v, w, f, tq, radius = particles.x, particles.v, particles.w, particles.f, particles.tq, particles.radius
+    inv_mass, inv_inertia = particles.inv_mass, particles.inv_inertia
     n = x.shape[0]
     found = np.full((n_chunks, 3), -1, np.int64)
     for c in prange(n_chunks):
@@ -238,9 +245,13 @@ def kick_check_parallel(n_chunks, x, v, w, f, tq, radius, inv_mass, inv_inertia,
 
 
 @njit(**KERNEL)
-def break_necks(step, x, radius, neck_ij, neck_hist, neck_alive, neck_strength, neck_break_step, neck_break_mode,
-                row_start, nbr, pstate, hist, P, IP, ledger):
+def break_necks(step, x, radius, pairs, necks, params, ledger):
     """Break the necks whose strain exceeds their threshold; the pair becomes an ordinary contact pair."""
+    P = params.P
+    IP = params.IP
+    neck_ij, neck_hist, neck_alive, neck_strength = necks.ij, necks.hist, necks.alive, necks.strength
+    neck_break_step, neck_break_mode = necks.break_step, necks.break_mode
+    row_start, nbr, hist, pstate = pairs.row_start, pairs.nbr, pairs.hist, pairs.pstate
     flags = IP[p.FLAGS]
     by_psi = (flags & p.BREAK_PSI) != 0
     by_strength = (flags & p.BREAK_STRENGTH) != 0
@@ -290,15 +301,23 @@ def break_necks(step, x, radius, neck_ij, neck_hist, neck_alive, neck_strength, 
 
 
 @njit(**KERNEL)
-def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, fs, tq, radius, inv_mass, inv_inertia, x_ref,
-            row_start, nbr, hist, pstate, chunk_rows, neck_ij, neck_hist, neck_alive, neck_strength,
-            neck_break_step, neck_break_mode, neck_chunks, sub_tris, tip_tris, body_hist, body_touch, tip_state,
-            record, record_n, P, IP, ledger, counters, fbuf, tqbuf, fsbuf, acc, cnt, status):
+def advance(n_steps, step0, use_parallel, particles, pairs, necks, bodies, params, books, scratch):
     """Run ``n_steps`` steps from step ``step0``. Returns the (possibly rebuilt) neighbour list.
 
-    ``status`` receives (code, steps done, particle, step) — code ST_OK, or ST_NONFINITE with the first
+    ``scratch.status`` receives (code, steps done, particle, step) — code ST_OK, or ST_NONFINITE with the first
     particle whose state is not finite, or ST_RECORD_FULL when the force-curve buffer is full.
     """
+    x, v, w, vp, wp, f, fs, tq = particles.x, particles.v, particles.w, particles.vp, particles.wp, particles.f, \
+        particles.fs, particles.tq
+    radius, inv_mass, inv_inertia, x_ref = particles.radius, particles.inv_mass, particles.inv_inertia, particles.x_ref
+    P = params.P
+    IP = params.IP
+    tip_state = bodies.tip_state
+    record = bodies.record
+    record_n = bodies.record_n
+    ledger = books.ledger
+    counters = books.counters
+    status = scratch.status
     n = x.shape[0]
     dt = P[p.DT]
     flags = IP[p.FLAGS]
@@ -310,22 +329,19 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, fs, tq, radius, in
     record_period = IP[p.RECORD_PERIOD]
     soft_interval = IP[p.SOFT_INTERVAL]
     box = P[p.BOX_HALF]
-    n_chunks = fbuf.shape[0]
+    n_chunks = scratch.fbuf.shape[0]
     max_speed2 = P[p.MAX_SPEED] ** 2 if P[p.MAX_SPEED] > 0.0 else np.inf
     status[0] = p.ST_OK
     status[1] = 0
     status[2] = -1
     status[3] = -1
-    split = (fbuf, tqbuf, fsbuf, chunk_rows, neck_chunks)
-    books = (acc, cnt, ledger, counters)
     for s in range(n_steps):
         step = step0 + s
         t_new = (step + 1) * dt
         soft_weight = soft_weight_at(step + 1, soft_interval)
         soft_change = soft_weight - soft_weight_at(step, soft_interval)
         if use_parallel:
-            moved2 = kick_drift_parallel(n_chunks, x, v, w, vp, wp, f, fs, tq, inv_mass, inv_inertia, x_ref, dt,
-                                         soft_change)
+            moved2 = kick_drift_parallel(n_chunks, particles, dt, soft_change)
         else:
             moved2 = kick_drift(0, n, x, v, w, vp, wp, f, fs, tq, inv_mass, inv_inertia, x_ref, dt, soft_change)
         if use_tip:
@@ -334,16 +350,12 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, fs, tq, radius, in
             tip_state[p.TS_VZ] = tip_velocity(P, t_new - 0.5 * dt)
         rebuild = (step + 1) % period == 0 if period > 0 else moved2 > half_skin2
         if rebuild:
-            row_start, nbr, hist, pstate, chunk_rows = rebuild_lists(x, radius, x_ref, row_start, nbr, hist, pstate,
-                                                                     neck_ij, neck_alive, P, IP, n_chunks)
+            pairs = rebuild_lists(particles, pairs, necks, params, n_chunks)
             counters[p.C_REBUILDS] += 1
-            split = (fbuf, tqbuf, fsbuf, chunk_rows, neck_chunks)
-        overlap, overlap_i = step_forces(use_parallel, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate,
-                                         neck_ij, neck_hist, neck_alive, sub_tris, tip_tris, body_hist, body_touch,
-                                         tip_state, P, IP, t_new, dt, soft_weight, f, fs, tq, split, books, 1.0)
+        overlap, overlap_i = step_forces(use_parallel, particles, pairs, necks, bodies, params, books, scratch, vp, wp,
+                                         t_new, dt, soft_weight, 1.0)
         if use_parallel:
-            bad, code, walls = kick_check_parallel(n_chunks, x, v, w, f, tq, radius, inv_mass, inv_inertia, dt,
-                                                   use_walls, box, max_speed2)
+            bad, code, walls = kick_check_parallel(n_chunks, particles, dt, use_walls, box, max_speed2)
         else:
             bad, code, walls = kick_check(0, n, x, v, w, f, tq, radius, inv_mass, inv_inertia, dt, use_walls, box,
                                           max_speed2)
@@ -357,10 +369,9 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, fs, tq, radius, in
             status[1] = s + 1
             status[2] = bad
             status[3] = step
-            return row_start, nbr, hist, pstate, chunk_rows
+            return pairs
         if breaking:
-            n_broken = break_necks(step + 1, x, radius, neck_ij, neck_hist, neck_alive, neck_strength,
-                                   neck_break_step, neck_break_mode, row_start, nbr, pstate, hist, P, IP, ledger)
+            n_broken = break_necks(step + 1, x, radius, pairs, necks, params, ledger)
             if n_broken > 0:
                 counters[p.C_BREAKS] += n_broken
                 # The forces just computed still hold the broken necks: recompute them (at the full-step
@@ -369,9 +380,8 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, fs, tq, radius, in
                 old_damp = ledger[p.L_DAMPING_POWER]
                 old_work = ledger[p.L_WORK_POWER]
                 old_tip = ledger[p.L_TIP_POWER]
-                evaluate_forces(use_parallel, x, v, w, v, w, radius, row_start, nbr, hist, pstate, neck_ij,
-                                neck_hist, neck_alive, sub_tris, tip_tris, body_hist, body_touch, tip_state, P, IP,
-                                t_new, 0.0, soft_weight, f, fs, tq, split, books, 0.0)
+                evaluate_forces(use_parallel, particles, pairs, necks, bodies, params, books, scratch, v, w, t_new, 0.0,
+                                soft_weight, 0.0)
                 half = 0.5 * dt
                 ledger[p.L_DAMPING] += half * (ledger[p.L_DAMPING_POWER] - old_damp)
                 ledger[p.L_WORK] += half * (ledger[p.L_WORK_POWER] - old_work)
@@ -386,7 +396,7 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, fs, tq, radius, in
                 if k >= record.shape[0]:
                     status[0] = p.ST_RECORD_FULL
                     status[1] = s + 1
-                    return row_start, nbr, hist, pstate, chunk_rows
+                    return pairs
                 vz = tip_velocity(P, t_new)
                 tip_state[p.TS_CANTILEVER_WORK] += tip_state[p.TS_F_APP] * vz * record_period * dt
                 record[k, 0] = t_new
@@ -395,6 +405,4 @@ def advance(n_steps, step0, use_parallel, x, v, w, vp, wp, f, fs, tq, radius, in
                 record[k, 3] = tip_state[p.TS_F_APP]
                 record_n[0] = k + 1
     status[1] = n_steps
-    return row_start, nbr, hist, pstate, chunk_rows
-
-
+    return pairs

@@ -56,31 +56,27 @@ class Simulation:
 
     def _rebuild(self):
         s = self.state
-        (s.row_start, s.nbr, s.hist, s.pstate, s.chunk_rows) = rebuild_lists(
-            s.x, s.radius, s.x_ref, s.row_start, s.nbr, s.hist, s.pstate, s.neck_ij, s.neck_alive, s.P, s.IP,
-            self.threads)
+        s.pairs = rebuild_lists(s.particles, s.pairs, s.necks, s.params, self.threads)
 
     def _reference_start(self):
         """The published leapfrog's first call (model.md §10, model.first_step = "reference"): a_0 from
         (x_0, v_0), v_-1/2 = v_0 - a_0 dt/2, and a_0' again from (x_0, v_-1/2); each evaluation advances the
         springs by a full dt, so with the first step's own they move three times. The stored velocity is set
         so that the first half-kick lands on the reference's v_1/2 = v_-1/2 + a_0' dt."""
-        s = self.state
+        q = self.state.particles
         dt = self.scene.dt
         self._evaluate(dt, weight=0.0)
-        s.v -= 0.5 * dt * s.f * s.inv_mass[:, None]
-        s.w -= 0.5 * dt * s.tq * s.inv_inertia[:, None]
+        q.v[:] -= 0.5 * dt * q.f * q.inv_mass[:, None]
+        q.w[:] -= 0.5 * dt * q.tq * q.inv_inertia[:, None]
         self._evaluate(dt)
-        s.v += 0.5 * dt * s.f * s.inv_mass[:, None]
-        s.w += 0.5 * dt * s.tq * s.inv_inertia[:, None]
+        q.v[:] += 0.5 * dt * q.f * q.inv_mass[:, None]
+        q.w[:] += 0.5 * dt * q.tq * q.inv_inertia[:, None]
 
     def _evaluate(self, dt_springs: float, weight: float = 0.5):
         s = self.state
-        evaluate_forces(self.use_parallel, s.x, s.v, s.w, s.v, s.w, s.radius, s.row_start, s.nbr, s.hist, s.pstate,
-                        s.neck_ij, s.neck_hist, s.neck_alive, s.sub_tris, s.tip_tris, s.body_hist, s.body_touch,
-                        s.tip_state, s.P, s.IP, self.time, dt_springs, soft_weight_at(self.step, s.IP[p.SOFT_INTERVAL]),
-                        s.f, s.fs, s.tq, (s.fbuf, s.tqbuf, s.fsbuf, s.chunk_rows, s.neck_chunks),
-                        (s.acc, s.cnt, s.ledger, s.counters), weight)
+        evaluate_forces(self.use_parallel, s.particles, s.pairs, s.necks, s.bodies, s.params, s.books, s.scratch,
+                        s.particles.v, s.particles.w, self.time, dt_springs,
+                        soft_weight_at(self.step, s.params.IP[p.SOFT_INTERVAL]), weight)
 
     def run(self, n_steps: int) -> int:
         """Advance ``n_steps`` steps (fewer if the AFM record is full). Raises RunError on a non-finite state."""
@@ -100,20 +96,17 @@ class Simulation:
 
     def _advance(self, n_steps: int) -> int:
         s = self.state
-        (s.row_start, s.nbr, s.hist, s.pstate, s.chunk_rows) = advance(
-            n_steps, self.step, self.use_parallel, s.x, s.v, s.w, s.vp, s.wp, s.f, s.fs, s.tq, s.radius, s.inv_mass, s.inv_inertia,
-            s.x_ref, s.row_start, s.nbr, s.hist, s.pstate, s.chunk_rows, s.neck_ij, s.neck_hist,
-            s.neck_alive, s.neck_strength, s.neck_break_step, s.neck_break_mode, s.neck_chunks, s.sub_tris,
-            s.tip_tris, s.body_hist, s.body_touch, s.tip_state, s.record, s.record_n, s.P, s.IP, s.ledger,
-            s.counters, s.fbuf, s.tqbuf, s.fsbuf, s.acc, s.cnt, s.status)
-        done = int(s.status[1])
+        s.pairs = advance(n_steps, self.step, self.use_parallel, s.particles, s.pairs, s.necks, s.bodies, s.params,
+                          s.books, s.scratch)
+        status = s.scratch.status
+        done = int(status[1])
         self.step += done
-        if s.status[0] in (p.ST_NONFINITE, p.ST_RUNAWAY, p.ST_CRUSHED):
-            raise RunError(self.nonfinite_message(int(s.status[2]), int(s.status[3]), int(s.status[0])))
+        if status[0] in (p.ST_NONFINITE, p.ST_RUNAWAY, p.ST_CRUSHED):
+            raise RunError(self.nonfinite_message(int(status[2]), int(status[3]), int(status[0])))
         return done
 
     def nonfinite_message(self, i: int, step: int, code: int = p.ST_NONFINITE) -> str:
-        s = self.state
+        s = self.state.particles
         t = step * self.scene.dt
         finite = np.isfinite(s.x).all(1) & np.isfinite(s.v).all(1) & np.isfinite(s.w).all(1)
         bad = np.nonzero(~finite)[0]
@@ -125,7 +118,7 @@ class Simulation:
             fix = "The tip is driven too far: reduce tip.v_afm or tip.t_reversal, or start the tip higher"
         elif code == p.ST_RUNAWAY:
             what = (f"primary {i} ran away at step {step} (t = {t:.4e} s): speed {np.linalg.norm(s.v[i]):.3e} m/s "
-                    f"above run.max_speed = {s.P[p.MAX_SPEED]:.3g} m/s")
+                    f"above run.max_speed = {self.parameter(p.MAX_SPEED):.3g} m/s")
         else:
             listed = ", ".join(str(k) for k in bad[:10]) + (f" and {len(bad) - 10} more" if len(bad) > 10 else "")
             what = (f"the state of primary {listed if len(bad) else i} became non-finite at step {step} "
@@ -146,17 +139,16 @@ class Simulation:
     # -- observables -----------------------------------------------------------------------------------
     def energies(self) -> dict:
         s = self.state
-        stored = stored_energies(s.x, s.v, s.w, s.radius, s.mass, s.inertia, s.row_start, s.nbr, s.hist,
-                                 s.pstate, s.neck_ij, s.neck_hist, s.neck_alive, s.sub_tris, s.tip_tris,
-                                 s.body_hist, s.tip_state, s.P, s.IP)
+        stored = stored_energies(s.particles, s.pairs, s.necks, s.bodies, s.params)
         out = {name: float(val) for name, val in zip(STORED_NAMES, stored)}
+        ledger = s.books.ledger
         for k, name in enumerate(p.LEDGER_NAMES):
-            out[name] = float(s.ledger[k])
+            out[name] = float(ledger[k])
         # The last evaluation's force has had one of its two half-kicks: so has its power.
         half = 0.5 * self.scene.dt
-        out["dissipated_damping"] -= half * float(s.ledger[p.L_DAMPING_POWER])
-        out["work_external"] -= half * float(s.ledger[p.L_WORK_POWER])
-        out["work_tip"] -= half * float(s.ledger[p.L_TIP_POWER])
+        out["dissipated_damping"] -= half * float(ledger[p.L_DAMPING_POWER])
+        out["work_external"] -= half * float(ledger[p.L_WORK_POWER])
+        out["work_tip"] -= half * float(ledger[p.L_TIP_POWER])
         kinetic = out["kinetic_translational"] + out["kinetic_rotational"]
         potential = sum(out[k] for k in STORED_NAMES[2:])
         dissipated = out["dissipated_damping"] + out["dissipated_friction"] + out["dissipated_fracture"]
@@ -170,116 +162,116 @@ class Simulation:
 
     def neck_energies(self) -> np.ndarray:
         s = self.state
-        return neck_energies(s.x, s.radius, s.neck_ij, s.neck_hist, s.neck_alive, s.P)
+        return neck_energies(s.particles, s.necks, s.params)
 
     def counters(self) -> dict:
-        return {name: int(self.state.counters[k]) for k, name in enumerate(p.COUNTER_NAMES)}
+        return {name: int(self.state.books.counters[k]) for k, name in enumerate(p.COUNTER_NAMES)}
 
     def alive_necks(self) -> np.ndarray:
-        s = self.state
-        return s.neck_ij[s.neck_alive > 0]
+        necks = self.state.necks
+        return necks.ij[necks.alive > 0]
 
     # -- what the modes read and do: the engine's arrays and slots stay the engine's --------------------
     # Read-only views (no copy per frame); a writer outside the engine would desynchronise its books.
     @property
     def positions(self) -> np.ndarray:
-        return _read_only(self.state.x)
+        return _read_only(self.state.particles.x)
 
     @property
     def velocities(self) -> np.ndarray:
-        return _read_only(self.state.v)
+        return _read_only(self.state.particles.v)
 
     @property
     def angular_velocities(self) -> np.ndarray:
-        return _read_only(self.state.w)
+        return _read_only(self.state.particles.w)
 
     @property
     def radii(self) -> np.ndarray:
-        return _read_only(self.state.radius)
+        return _read_only(self.state.particles.radius)
 
     @property
     def fixed(self) -> np.ndarray:
         """1 for a primary held in place, else 0 (uint8)."""
-        return _read_only(self.state.fixed)
+        return _read_only(self.state.particles.fixed)
 
     @property
     def necks(self) -> np.ndarray:
         """Every neck the scene inserted, alive or broken: (K, 2) primary indices, the order of all per-neck
         arrays (``neck_alive``, ``neck_strengths``, ``neck_breaks``, ``neck_energies``)."""
-        return _read_only(self.state.neck_ij)
+        return _read_only(self.state.necks.ij)
 
     @property
     def neck_alive(self) -> np.ndarray:
-        return self.state.neck_alive > 0
+        return self.state.necks.alive > 0
 
     @property
     def neck_strengths(self) -> np.ndarray:
         """Breaking energy of every neck (J; inf where it cannot break)."""
-        return _read_only(self.state.neck_strength)
+        return _read_only(self.state.necks.strength)
 
     @property
     def neck_history(self) -> np.ndarray:
         """The neck springs' elongations (K, 3, 3): tangential, rolling and torsion, each a vector (m)."""
-        return _read_only(self.state.neck_hist)
+        return _read_only(self.state.necks.hist)
 
     def neck_breaks(self) -> tuple[np.ndarray, np.ndarray]:
         """(step, mode code) of every neck's fracture; step -1 for a neck that holds."""
-        s = self.state
-        return _read_only(s.neck_break_step), _read_only(s.neck_break_mode)
+        necks = self.state.necks
+        return _read_only(necks.break_step), _read_only(necks.break_mode)
 
     @property
     def substrate_triangles(self) -> np.ndarray:
-        return _read_only(self.state.sub_tris)
+        return _read_only(self.state.bodies.sub_tris)
 
     @property
     def tip_triangles(self) -> np.ndarray:
         """The tip's facets where the scene placed them; the tip has since moved by ``tip_offset`` along z."""
-        return _read_only(self.state.tip_tris)
+        return _read_only(self.state.bodies.tip_tris)
 
     @property
     def tip_offset(self) -> float:
-        return float(self.state.tip_state[p.TS_OFFSET])
+        return float(self.state.bodies.tip_state[p.TS_OFFSET])
 
     @property
     def tip_apex_height(self) -> float:
-        return float(self.state.P[p.TIP_Z0] + self.state.tip_state[p.TS_OFFSET])
+        return self.parameter(p.TIP_Z0) + self.tip_offset
 
     def tip_force(self) -> tuple[float, float]:
         """(force through the cantilever's transfer function, raw force on the tip) of the last step, N."""
-        ts = self.state.tip_state
+        ts = self.state.bodies.tip_state
         return float(ts[p.TS_F_APP]), float(ts[p.TS_F_RAW])
 
     @property
     def cantilever_work(self) -> float:
-        return float(self.state.tip_state[p.TS_CANTILEVER_WORK])
+        return float(self.state.bodies.tip_state[p.TS_CANTILEVER_WORK])
 
     def parameter(self, slot: int) -> float:
         """A packed parameter (engine/params.py) as the scene set it."""
-        return float(self.state.P[slot])
+        return float(self.state.params.P[slot])
 
     def has(self, bit: int) -> bool:
         """Whether an effect or behaviour bit (engine/params.py) is on now."""
-        return bool(self.state.IP[p.FLAGS] & bit)
+        return bool(self.state.params.IP[p.FLAGS] & bit)
 
     def switch_on(self, bit: int) -> None:
         """Evaluate an effect from the next step on whose parameters the scene packed (deform's load, applied
         once the aggregate has relaxed)."""
-        self.state.IP[p.FLAGS] |= bit
+        self.state.params.IP[p.FLAGS] |= bit
 
     def memory_bytes(self) -> int:
         return self.state.memory_bytes()
 
     def momentum(self) -> np.ndarray:
-        s = self.state
-        return (s.mass[:, None] * s.v).sum(axis=0)
+        q = self.state.particles
+        return (q.mass[:, None] * q.v).sum(axis=0)
 
     def angular_momentum(self) -> np.ndarray:
-        s = self.state
-        return (s.inertia[:, None] * s.w + np.cross(s.x, s.mass[:, None] * s.v)).sum(axis=0)
+        q = self.state.particles
+        return (q.inertia[:, None] * q.w + np.cross(q.x, q.mass[:, None] * q.v)).sum(axis=0)
 
     def force_record(self) -> np.ndarray:
-        s = self.state
-        return s.record[: int(s.record_n[0])].copy()
+        bodies = self.state.bodies
+        return bodies.record[: int(bodies.record_n[0])].copy()
 
     # -- exact checkpoints -----------------------------------------------------------------------------
     def checkpoint_arrays(self) -> dict:
@@ -288,9 +280,8 @@ class Simulation:
         return arrays
 
     def restore(self, arrays: dict):
-        s = self.state
-        for name in s.arrays():
-            setattr(s, name, np.ascontiguousarray(arrays[name]))
+        """The state of ``checkpoint_arrays``; engine.state.IncompleteState if an array is missing."""
+        self.state.restore(arrays)
         self.step = int(arrays["_step"])
 
 
