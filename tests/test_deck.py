@@ -10,6 +10,8 @@ import pytest
 from sootdem_cli.deck import schema
 from sootdem_cli.deck.derived import format_report, particle_mass, stability_report
 from sootdem_cli.deck.load import load_deck, parse_override
+from sootdem_cli.engine import params as p
+from sootdem_cli.engine.effects.neck import BOND_NAMES, energy_convention
 from sootdem_cli.errors import DeckError
 
 BASE = """\
@@ -64,7 +66,7 @@ def test_every_default_satisfies_its_own_type_range_and_choices():
             assert p.default in p.choices, p.key
     # Its default follows model.physics (the loader fills "true" for the corrected physics).
     assert schema.param("neck", "energy_convention").default is None
-    assert schema.energy_convention({"neck": {}}) == "true"
+    assert energy_convention({"neck": {}}) == "true"
     assert schema.param("neck", "energy_convention").choices == ("true", "reference")
 
 
@@ -101,8 +103,8 @@ def test_architecture_keys_are_in_the_schema():
         table, name = key.split(".")
         assert name in schema.TABLES[table].params, key
     for table in ("contact", "substrate", "tip"):
-        assert set(schema.CONTACT_NAMES) <= set(schema.TABLES[table].params)
-    assert set(schema.BOND_NAMES) <= set(schema.TABLES["neck"].params)
+        assert set(p.FRICTION_KEYS) <= set(schema.TABLES[table].params)
+    assert set(BOND_NAMES) <= set(schema.TABLES["neck"].params)
     assert schema.param("tip", "A").default == 1e-18
     assert schema.param("contact", "gamma_r").default == 2.5e-10
 

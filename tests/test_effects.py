@@ -1,4 +1,4 @@
-"""The effects registry (sootdem_cli/effects/) and the engine agree: every effect bit, kernel counter and energy
+"""The effects registry (sootdem_cli/engine/effects/) and the engine agree: every effect bit, kernel counter and energy
 name is owned by exactly one effect (or shared on purpose), every effect table of the schema has its module,
 and a deck switches on exactly the bits of the effects whose tables it has."""
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sootdem_cli.deck.schema import EFFECT_TABLES
-from sootdem_cli.effects import EFFECTS, LOOP_COUNTERS, SHARED_ENERGIES, pack_effects
+from sootdem_cli.engine.effects import EFFECTS, LOOP_COUNTERS, SHARED_ENERGIES, pack_effects
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.energy import STORED_NAMES
 from sootdem_cli.scene.build import make_scene, pack_parameters

@@ -6,17 +6,17 @@ A room is a folder of the package (deck, scene, engine with its kernels, ...) or
 Layers, lowest first; a module may import its own room and any lower layer, never a higher one or another
 room of its own layer (docs/architecture.md draws the same picture):
 
-    0  sootdem_cli (the package: version, numba cache), errors
-    1  io (file formats), engine (compiled physics), exits (errors -> one line and an exit status)
+    0  sootdem_cli (the package: version, numba cache), errors, spec (how a deck parameter is declared)
+    1  io (file formats), engine (compiled physics, with engine/effects/: one module per physical effect,
+       its table, bits, counters, energies, packing and kernels), exits (errors -> one line and an exit status)
     2  units (SI units of every output; reads the H5MD units table of io)
-    3  deck (schema, loading, derived numbers)
-    4  effects (one module per physical effect: its table, bits, counters, energies, packing)
-    5  scene (deck -> what the engine integrates)
-    6  analysis (morphology, metrics, force-curve features, plots)
-    7  modes (run a deck: scene -> engine -> writers and analysis)
-    8  ensemble (sweeps, collections, accuracy studies: many runs of modes)
-    9  api, cli (what users call)
-    10 __main__
+    3  deck (schema, loading, derived numbers; the effects' tables come from engine/effects/)
+    4  scene (deck -> what the engine integrates)
+    5  analysis (morphology, metrics, force-curve features, plots)
+    6  modes (run a deck: scene -> engine -> writers and analysis)
+    7  ensemble (sweeps, collections, accuracy studies: many runs of modes)
+    8  api, cli (what users call)
+    9  __main__
 """
 
 from __future__ import annotations
@@ -26,11 +26,10 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "sootdem_cli"
 LAYERS = [
-    ("", "errors"),
+    ("", "errors", "spec"),
     ("io", "engine", "exits"),
     ("units",),
     ("deck",),
-    ("effects",),
     ("scene",),
     ("analysis",),
     ("modes",),

@@ -18,6 +18,7 @@ from typing import Any, Iterable
 
 from sootdem_cli.deck import schema
 from sootdem_cli.deck.schema import MODES, TABLES, Param
+from sootdem_cli.engine.effects.neck import energy_convention
 from sootdem_cli.errors import DeckError
 
 DEFAULT = "default"
@@ -535,7 +536,7 @@ class _Validator:
         for name in schema.MODEL_SWITCHES:
             self.derive(tables, "model", name, schema.model_behaviour(tables, name))
         if "neck" in tables:
-            self.derive(tables, "neck", "energy_convention", schema.energy_convention(tables))
+            self.derive(tables, "neck", "energy_convention", energy_convention(tables))
         if missing_dt is not None:
             raise self.error("missing required key `dt`", "run", "dt", _dt_fix(tables))
 

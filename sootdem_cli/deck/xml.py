@@ -16,6 +16,8 @@ from typing import Any
 from xml.parsers import expat
 
 from sootdem_cli.deck import schema
+from sootdem_cli.engine import params as p
+from sootdem_cli.engine.effects.neck import BOND_NAMES
 from sootdem_cli.errors import DeckError
 
 # XML let types -> the schema type a value of that XML type satisfies.
@@ -30,7 +32,7 @@ def _build_id_map() -> dict[str, tuple[str, str]]:
         ids[name] = ("material", name)
     ids["aggregate_path"] = ("aggregate", "path")
     ids["aggregate_type"] = ("aggregate", "type")
-    for name in schema.CONTACT_NAMES:
+    for name in p.FRICTION_KEYS:
         ids[name] = ("contact", name)
         ids[f"{name}_substrate"] = ("substrate", name)
         ids[f"{name}_tip"] = ("tip", name)
@@ -40,7 +42,7 @@ def _build_id_map() -> dict[str, tuple[str, str]]:
     ids["substrate_size"] = ("substrate", "size")
     for name in ("v_afm", "t_reversal", "omega_trans", "n_force_pts"):
         ids[name] = ("tip", name)
-    for name in (*schema.BOND_NAMES, "d_crit", "frac_necks", "necks_path", "break_n_necks",
+    for name in (*BOND_NAMES, "d_crit", "frac_necks", "necks_path", "break_n_necks",
                  "mean_neck_radius", "std_neck_radius", "neck_strength_constant", "e_mean", "e_stdev",
                  "psi_n", "psi_t", "psi_r", "psi_o"):
         ids[name] = ("neck", name)

@@ -6,9 +6,10 @@ from __future__ import annotations
 import numpy as np
 
 from sootdem_cli.deck.schema import model_behaviour
-from sootdem_cli.effects import applied_load as applied_load_effect
-from sootdem_cli.effects import pack_effects, tip, walls
-from sootdem_cli.effects.values import value
+from sootdem_cli.deck.schema import TABLES
+from sootdem_cli.engine.effects import applied_load as applied_load_effect
+from sootdem_cli.engine.effects import pack_effects, tip, walls
+from sootdem_cli.engine.effects.values import value
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.neighbors import list_radius
 from sootdem_cli.scene.scene import Scene, new_parameter_vectors
@@ -35,14 +36,14 @@ def pack_parameters(tables: dict, r_part: float, max_radius: float | None = None
     P[p.DT] = float(run["dt"])
     cutoff = pair_cutoff(tables, r_part)
     flags = pack_effects(tables, P, IP, r_part, cutoff)
-    P[p.MAX_SPEED] = float(value(tables, "run", "max_speed") or 0.0)
+    P[p.MAX_SPEED] = float(value(tables, TABLES["run"], "max_speed") or 0.0)
     skin = run.get("skin")
     P[p.SKIN] = float(skin) if skin is not None else 0.2 * r_part
     P[p.LIST_RADIUS] = list_radius(cutoff if flags & (p.EFF_VDW | p.EFF_COAT_PAIR) else 0.0,
                                    max_radius if max_radius is not None else r_part, P[p.SKIN])
     period = run.get("neighbor_update_period")
     IP[p.REBUILD_PERIOD] = int(period) if period else 0
-    IP[p.SOFT_INTERVAL] = int(value(tables, "run", "soft_interval") or 1)
+    IP[p.SOFT_INTERVAL] = int(value(tables, TABLES["run"], "soft_interval") or 1)
     if run.get("dashpot", "lagged") != "predicted":
         flags |= p.LAGGED_DASHPOTS
     # How far the reference's necks reach: its neighbour-list radius (model.neck_reach).

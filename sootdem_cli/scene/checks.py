@@ -203,7 +203,7 @@ class TimeStepLimits:
 
 def time_step_limits(scene) -> TimeStepLimits:
     """The exact linear stability limit of this scene's springs and dashpots (see the note above)."""
-    from sootdem_cli.effects import EFFECTS
+    from sootdem_cli.engine.effects import EFFECTS
     from sootdem_cli.engine import params as p
 
     n = scene.n

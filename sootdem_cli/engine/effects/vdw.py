@@ -1,19 +1,25 @@
 """Hamaker sphere-sphere van der Waals attraction, the gap clamped at h0 (model.md §7). Kernel:
 engine/kernels/pair.py (hamaker_force)."""
 
-from sootdem_cli.effects.values import value
 from sootdem_cli.engine import params as p
+from sootdem_cli.engine.effects.values import value
 from sootdem_cli.engine.kernels.pair import hamaker_energy, hamaker_force
+from sootdem_cli.spec import GE0, GT0, make_table, real_key
 
 TABLE = "vdw"
+SCHEMA = make_table(TABLE, "Hamaker sphere-sphere van der Waals attraction", [
+    real_key(TABLE, "A", "J", 1e-19, "Hamaker constant", GE0),
+    real_key(TABLE, "h0", "m", 1e-9, "saturation distance (the surface gap is clamped at h0)", GT0),
+    real_key(TABLE, "cutoff", "m", None, "centre-distance cutoff (default run.r_verlet)", GT0),
+], effect=True)
 BITS = (p.EFF_VDW,)
 COUNTERS = ("vdw",)
 ENERGIES = ("vdw_potential",)
 
 
 def pack(tables, P, IP, r_part, cutoff) -> int:
-    P[p.VDW_A] = float(value(tables, "vdw", "A"))
-    P[p.VDW_H0] = float(value(tables, "vdw", "h0"))
+    P[p.VDW_A] = float(value(tables, SCHEMA, "A"))
+    P[p.VDW_H0] = float(value(tables, SCHEMA, "h0"))
     P[p.VDW_RC] = cutoff
     # A zero Hamaker constant is no attraction: nothing to evaluate.
     return p.EFF_VDW if P[p.VDW_A] > 0.0 else 0

@@ -4,8 +4,19 @@
 
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.kernels.pair import coating_energy, coating_force
+from sootdem_cli.spec import GE0, GT0, bool_key, make_table, real_key, str_key
 
 TABLE = "coating"
+SCHEMA = make_table(TABLE, "capillary forces of a liquid coating", [
+    real_key(TABLE, "f_coat_max", "N", None, "largest capillary force (pair model and wet substrate)", GE0),
+    real_key(TABLE, "f_coat_cutoff", "m", None, "centre distance where the force drops (pair model)", GT0),
+    real_key(TABLE, "f_coat_drop_rate", "1/m", None, "steepness of the tanh drop (default 10/f_coat_cutoff)",
+             GT0),
+    str_key(TABLE, "model", "pair", "pair attraction, or a shrinking sphere / hemisphere that drags "
+            "interface particles", ("pair", "sphere", "hemisphere")),
+    real_key(TABLE, "drag_coefficient", "kg/s", None, "drag of the shrinking (hemi)sphere", GE0),
+    bool_key(TABLE, "wet_substrate", True, "capillary pull toward the substrate too (with [substrate])"),
+], effect=True, modes=("restructure",))
 BITS = (p.EFF_COAT_PAIR, p.EFF_SPHERE, p.EFF_SURF_COAT)
 COUNTERS = ("coating_pair", "coating_sphere", "coating_substrate")
 ENERGIES = ("coating_potential", "substrate_coating_potential")

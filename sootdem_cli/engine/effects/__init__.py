@@ -17,10 +17,10 @@ scene/checks.py assembles the time-step check from.
 
 from __future__ import annotations
 
-from sootdem_cli.effects import applied_load, coating, contact, neck, substrate, tip, vdw, walls
+from sootdem_cli.engine.effects import applied_load, coating, contact, neck, substrate, tip, vdw, walls
 
 # In this order the scene packs them and the time-step check assembles their springs.
-EFFECTS = (neck, contact, vdw, coating, substrate, tip, applied_load, walls)
+EFFECTS = (contact, neck, vdw, coating, substrate, tip, applied_load, walls)
 
 # Energies every moving body books whatever the effect (kinetic) and that several effects add to (their
 # dashpots and friction; the applied load and the shrinking coating sphere both do external work).
