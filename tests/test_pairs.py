@@ -78,10 +78,20 @@ def test_components_are_numbered_like_csgraph(seed):
     assert labels[0] == 0 and np.all(np.maximum.accumulate(labels) <= np.arange(n))
 
 
-def test_components_of_a_long_chain_and_of_no_edges():
+def test_components_of_long_chains_and_of_no_edges():
     n = 1000
-    chain = np.stack((np.arange(n - 1), np.arange(1, n)), axis=1)[::-1]  # worst order for label spreading
+    chain = np.stack((np.arange(n - 1), np.arange(1, n)), axis=1)[::-1]
     count, labels = connected_labels(n, chain)
     assert count == 1 and not labels.any()
+    # A long path in random order: spreading labels neighbour by neighbour would take n rounds.
+    n = 50_000
+    order = np.random.default_rng(0).permutation(n)
+    two = np.concatenate((order[: n // 2], order[n // 2:]))
+    chains = np.concatenate((np.stack((two[: n // 2 - 1], two[1: n // 2]), axis=1),
+                             np.stack((two[n // 2: -1], two[n // 2 + 1:]), axis=1)))
+    count, labels = connected_labels(n, chains)
+    first, second = sorted((order[: n // 2].min(), order[n // 2:].min()))
+    assert count == 2 and labels[first] == 0 and labels[second] == 1
+    assert np.array_equal(labels[order[: n // 2]], np.full(n // 2, labels[order[0]]))
     count, labels = connected_labels(4, np.zeros((0, 2), np.int64))
     assert count == 4 and labels.tolist() == [0, 1, 2, 3]

@@ -358,7 +358,8 @@ def time_step_limits(scene) -> TimeStepLimits:
     where = primary_of(vec_g if c * nu * dt_stable > 0.25 * (omega * dt_stable) ** 2 else vec_k)
     if math.isfinite(dt_stable):
         for _ in range(8):
-            lam, vec = _largest_eigenpair(mats["k"].combined(0.25 * dt_stable ** 2, mats["g"], c * dt_stable), dim)
+            step_matrix = mats["k"].combined(0.25 * dt_stable ** 2, mats["g"], c * dt_stable)
+            lam, vec = _largest_eigenpair(step_matrix, dim)
             slope = vec @ (0.5 * dt_stable * (mats["k"] @ vec) + c * (mats["g"] @ vec))
             where = primary_of(vec)
             if lam <= 0.0 or slope <= 0.0:
