@@ -83,7 +83,7 @@ def test_check_prints_tables_units_and_derived(runner, deck):
     assert "k_n" in out and "N/m" in out and "--set" in out
     assert "particle mass" in out and "dt_c=2/omega" in out and "ok: the deck is valid" in out
     assert "effects: contact, neck, coating\n" in out
-    assert "absent: vdw, substrate (no such effect in the scene" in out
+    assert "absent: vdw, substrate, anchor (no such effect in the scene" in out
     assert "[vdw]" not in out and "[neck] (effect on)" in out
 
 
@@ -94,7 +94,7 @@ def test_check_lists_only_the_effect_tables_present(runner, deck):
     assert result.exit_code == 0, result.output
     out = result.stdout
     assert "effects: none (the deck has no effect table)" in out
-    assert "absent: contact, neck, vdw, coating, substrate (no such effect" in out   # [tip]: not afm
+    assert "absent: contact, neck, vdw, coating, substrate, anchor (no such effect" in out   # [tip]: not afm
     assert "(effect on)" not in out and "springs: none" in out and "ok: the deck is valid" in out
     # --set on an absent effect table creates it, and so switches the effect on.
     result = runner.invoke(main, ["check", str(bare), "--set", "vdw.A=2e-19"])

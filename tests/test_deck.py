@@ -74,7 +74,7 @@ def test_tables_and_aliases_are_consistent():
     for t in schema.TABLES.values():
         assert all(m in schema.MODES for m in t.required_in), t.name
         assert all(p.table == t.name for p in t.params.values())
-    assert set(schema.EFFECT_TABLES) == {"contact", "neck", "vdw", "coating", "substrate", "tip"}
+    assert set(schema.EFFECT_TABLES) == {"contact", "neck", "vdw", "coating", "substrate", "tip", "anchor"}
     # An effect table is never created for a mode: its absence means the effect is not in the scene.
     for name in schema.EFFECT_TABLES:
         assert schema.TABLES[name].required_in == (), name

@@ -1,14 +1,17 @@
-"""The effects registry (sootdem_cli/engine/effects/) and the engine agree: every effect bit, kernel counter and energy
-name is owned by exactly one effect (or shared on purpose), every effect table of the schema has its module,
-and a deck switches on exactly the bits of the effects whose tables it has."""
+"""The effects registry (sootdem_cli/engine/effects/) and the engine agree: every effect bit, kernel counter
+and energy name is owned by exactly one effect (or shared on purpose), every effect table of the schema has
+its module, and a deck switches on exactly the bits of the effects whose tables it has."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from sootdem_cli.deck.schema import EFFECT_TABLES
-from sootdem_cli.engine.effects import EFFECTS, LOOP_COUNTERS, SHARED_ENERGIES, pack_effects
+from sootdem_cli.engine.effects import (COUNTER_NAMES, EFFECT_NAMES, EFFECTS, FIELD_EFFECTS, LOOP_COUNTERS,
+                                       SHARED_ENERGIES, pack_effects)
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.energy import STORED_NAMES
 from sootdem_cli.scene.build import make_scene, pack_parameters
@@ -25,13 +28,30 @@ def owners(attribute: str) -> dict:
 
 def test_every_effect_bit_has_one_owner():
     by_bit = owners("BITS")
-    assert set(by_bit) == set(p.EFFECT_NAMES), {p.EFFECT_NAMES.get(b, b) for b in set(by_bit) ^ set(p.EFFECT_NAMES)}
-    assert all(len(o) == 1 for o in by_bit.values()), {p.EFFECT_NAMES[b]: o for b, o in by_bit.items() if len(o) > 1}
+    assert all(len(o) == 1 for o in by_bit.values()), {EFFECT_NAMES[b]: o for b, o in by_bit.items() if len(o) > 1}
+    # ... none of them is a behaviour bit of the run (dashpots, soft table, the [model] switches)
+    behaviour = [v for k, v in vars(p).items() if k.startswith("REF_") or k in ("LAGGED_DASHPOTS", "SOFT_TABLE")]
+    assert not set(by_bit) & set(behaviour)
+    assert all(bin(bit).count("1") == 1 for bit in by_bit)
+
+
+def test_registry_only_effects_take_free_extension_slots_and_bits():
+    """A field effect picks its parameter slots and bit from params.EXTENSION_*: never one another's, never a
+    named slot of the engine."""
+    taken: set = set()
+    for effect in FIELD_EFFECTS:
+        assert set(effect.SLOTS) <= set(p.EXTENSION_SLOTS) and not set(effect.SLOTS) & taken, effect.__name__
+        taken |= set(effect.SLOTS)
+        assert effect.BITS[0] in p.EXTENSION_BITS
+        assert len(effect.COUNTERS) == 1 and len(effect.ENERGIES) == 1
+    named = [v for k, v in vars(p).items() if k.isupper() and isinstance(v, int) and v < p.N_P and k[:2] not in
+             ("K_", "G_", "MU", "PH") and k not in ("BLOCK", "CONTACT", "BOND", "SUBSTRATE", "TIP")]
+    assert max(named) < p.EXTENSION_SLOTS.start
 
 
 def test_every_counter_has_one_owner():
     by_name = owners("COUNTERS")
-    assert set(by_name) | set(LOOP_COUNTERS) == set(p.COUNTER_NAMES)
+    assert set(by_name) | set(LOOP_COUNTERS) == set(COUNTER_NAMES)
     assert not set(by_name) & set(LOOP_COUNTERS)
     assert all(len(o) == 1 for o in by_name.values()), by_name
 
@@ -51,7 +71,8 @@ def test_every_effect_table_has_its_module():
 
 
 TABLES = {"contact": {}, "neck": {"psi_n": 1e-16}, "vdw": {}, "coating": {"f_coat_max": 1e-11, "f_coat_cutoff": 56e-9,
-          "f_coat_drop_rate": 178571429.0, "wet_substrate": True}, "substrate": {}, "tip": {}}
+          "f_coat_drop_rate": 178571429.0, "wet_substrate": True}, "substrate": {}, "tip": {},
+          "anchor": {"primary": 1, "k": 0.05}}
 
 
 @pytest.mark.parametrize("table", sorted(TABLES))
@@ -185,4 +206,95 @@ def test_registry_and_dispatch_agree(table):
     counters = sim.counters()
     assert counters[effect.COUNTERS[0]] > 0, counters
     others = {name for e in EFFECTS if e is not effect for name in e.COUNTERS}
-    assert all(counters[name] == 0 for name in others), {k: v for k, v in counters.items() if k in others and v}
+    # (a field effect that is off has no counter at all)
+    assert all(counters.get(name, 0) == 0 for name in others), {k: v for k, v in counters.items() if k in others and v}
+
+
+# -- field effects: the kernels of an effect that plugs in through the registry alone --------------------
+
+def numpy_field(effect, x, P):
+    """The anchor's law written out with numpy: F = -k (x_i - a) on the tied primary, U = k |x_i - a|^2 / 2."""
+    assert _name(effect) == "anchor"
+    i, k, a = int(P[effect.PRIMARY]), P[effect.K], P[effect.POINT:effect.POINT + 3]
+    f = np.zeros_like(x)
+    f[i] = -k * (x[i] - a)
+    return f, 0.5 * k * np.sum((x[i] - a) ** 2)
+
+
+@pytest.mark.parametrize("effect", FIELD_EFFECTS, ids=_name)
+def test_field_force_is_minus_the_gradient_of_its_energy_and_the_numpy_law(effect):
+    rng = np.random.default_rng(3)
+    x = rng.normal(0.0, 30e-9, (5, 3))
+    scene = make_scene({"run": RUN, effect.TABLE: TABLES[effect.TABLE]}, x)
+    P = scene.P
+    radius = scene.radius
+    f = np.zeros_like(x)
+    # Split into two ranges of primaries as two threads would: each primary gets its force once.
+    n_eval = effect.field_force(0, 2, x, radius, P, f) + effect.field_force(2, 5, x, radius, P, f)
+    assert n_eval >= 1
+    expected, energy = numpy_field(effect, x, P)
+    np.testing.assert_allclose(f, expected, rtol=1e-13, atol=0.0)
+    assert effect.field_energy(x, radius, P) == pytest.approx(energy, rel=1e-13)
+    h = 1e-12
+    for i in range(len(x)):
+        for c in range(3):
+            up, down = x.copy(), x.copy()
+            up[i, c] += h
+            down[i, c] -= h
+            slope = (effect.field_energy(up, radius, P) - effect.field_energy(down, radius, P)) / (2 * h)
+            assert -slope == pytest.approx(f[i, c], rel=1e-6, abs=1e-9 * np.abs(f).max())
+
+
+def test_the_anchor_conserves_energy_and_enters_the_time_step_check():
+    """A primary oscillating on its anchor (beside a free one): the ledger balances, and the
+    time-step check sees the spring (omega = sqrt(k / m) of a lone tied primary)."""
+    from sootdem_cli.engine.simulation import Simulation
+    from sootdem_cli.scene.checks import time_step_limits
+
+    x = [[0.0, 0.0, 0.0], [2 * R, 0.0, 0.0]]
+    tables = {"run": RUN, "anchor": {"primary": 0, "k": 0.05, "point_x": -2e-9}}
+    scene = make_scene(tables, x)
+    assert scene.active_effects() == ["anchor spring"]
+    assert scene.P[EFFECTS[-1].POINT:EFFECTS[-1].POINT + 3].tolist() == [-2e-9, 0.0, 0.0]   # y, z: the start
+    omega = time_step_limits(scene).omega_max
+    assert omega == pytest.approx(np.sqrt(0.05 / scene.mass[0]), rel=1e-6)
+    sim = Simulation(scene)
+    e0 = sim.energies()
+    assert e0["anchor_elastic"] == pytest.approx(0.5 * 0.05 * 4e-18, rel=1e-12)
+    sim.run(4000)
+    e1 = sim.energies()
+    assert sim.counters()["anchor"] == 4001   # every step and the evaluation before the first
+    assert abs(e1["total"] - e0["total"]) < 1e-6 * e0["anchor_elastic"]
+    assert e1["kinetic"] > 0.01 * e0["anchor_elastic"]
+
+
+def test_an_anchor_on_a_primary_the_aggregate_lacks_is_a_deck_error():
+    from sootdem_cli.errors import DeckError
+
+    with pytest.raises(DeckError, match="anchor.primary"):
+        make_scene({"run": RUN, "anchor": {"primary": 2, "k": 0.05}}, [[0.0, 0.0, 0.0], [2 * R, 0.0, 0.0]])
+
+
+def test_a_deck_with_an_anchor_runs_end_to_end(tmp_path):
+    """`[anchor]` in a deck, through the same code path as `sootdem run`: the summary lists the effect and its
+    counter, the trajectory records its energy in J, and the ledger balances."""
+    import shutil
+
+    import h5py
+
+    from sootdem_cli import api
+
+    repo = Path(__file__).resolve().parents[1]
+    (tmp_path / "data").mkdir()
+    shutil.copy(repo / "inputs" / "data" / "example_aggregate_150.txt", tmp_path / "data")
+    deck = (repo / "inputs" / "restructure_example.toml").read_text() + "\n[anchor]\nprimary = 3\nk = 0.05\n"
+    (tmp_path / "anchored.toml").write_text(deck)
+    run = api.run(api.load_deck(tmp_path / "anchored.toml", ["run.t_tot=2e-12", "run.n_dumps=2"]),
+                  tmp_path / "out")
+    summary = run.summary
+    assert "anchor spring" in summary["active_effects"]
+    assert summary["counters"]["anchor"] == 41   # 40 steps and the first evaluation
+    assert summary["energies"]["anchor_elastic"] >= 0.0 and summary["units"]["energies.anchor_elastic"] == "J"
+    with h5py.File(run.trajectory_path) as h5:
+        assert h5["observables/anchor_elastic/value"].attrs["unit"] == "J"
+    assert abs(summary["energy_balance_error"]) < 1e-6

@@ -110,15 +110,24 @@ SCENES: dict[str, tuple[str, list[str]]] = {
 }
 
 
+# The golden P vectors hold the 96 named slots and then the soft table: the layout before the registry's
+# extension slots (params.EXTENSION_SLOTS, 96-127), which no scene of SCENES uses.
+GOLDEN_NAMED_SLOTS = 96
+
+
 def scene_vectors() -> dict[str, np.ndarray]:
-    """The packed parameters (P, IP) and positions of every scene of SCENES, as `sootdem run` builds them."""
+    """The packed parameters (P, IP) and positions of every scene of SCENES, as `sootdem run` builds them
+    (P in the golden layout, GOLDEN_NAMED_SLOTS)."""
     from sootdem_cli.api import load_deck
+    from sootdem_cli.engine import params as p
     from sootdem_cli.modes import run_scene
 
     out = {}
     for name, (deck, overrides) in SCENES.items():
         scene = run_scene(load_deck(ROOT / "inputs" / f"{deck}.toml", overrides))
-        out.update({f"{name}/P": scene.P, f"{name}/IP": scene.IP, f"{name}/x": scene.x})
+        assert not scene.P[GOLDEN_NAMED_SLOTS:p.N_P].any(), name
+        P = np.concatenate([scene.P[:GOLDEN_NAMED_SLOTS], scene.P[p.N_P:]])
+        out.update({f"{name}/P": P, f"{name}/IP": scene.IP, f"{name}/x": scene.x})
     return out
 
 

@@ -9,19 +9,22 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import literal_unroll, njit
 
 from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.engine import params as p
+from sootdem_cli.engine.effects import FIELD_BITS, FIELD_ENERGIES, FIELD_HOOKS
 from sootdem_cli.engine.kernels.facets import closest_point_body, closest_point_facet, surface_hamaker_energy
 from sootdem_cli.engine.kernels.pair import _coating_antiderivative, coating_energy, hamaker_energy
 from sootdem_cli.engine.kernels.shear import mode_energy, spring_energy
 from sootdem_cli.engine.neighbors import BONDED
 
+# The built-in effects' stored energies, then those of the registry's field effects.
 STORED_NAMES = ("kinetic_translational", "kinetic_rotational", "contact_elastic", "neck_elastic",
                 "vdw_potential", "coating_potential", "substrate_elastic", "substrate_vdw_potential",
-                "tip_elastic", "tip_vdw_potential", "substrate_coating_potential")
+                "tip_elastic", "tip_vdw_potential", "substrate_coating_potential") + FIELD_ENERGIES
 (E_KT, E_KR, E_CONTACT, E_NECK, E_VDW, E_COAT, E_SUB, E_SUB_VDW, E_TIP, E_TIP_VDW, E_SUB_COAT) = range(11)
+E_FIELD = 11
 
 
 @njit(**KERNEL)
@@ -112,6 +115,10 @@ def stored_energies(particles, pairs, necks, bodies, params):
                                P[p.TIP_H0], (flags & p.TIP_VDW) != 0, 0.0, 0.0, 1.0, False, flags)
         out[E_TIP] = e
         out[E_TIP_VDW] = u
+    if (flags & FIELD_BITS) != 0:
+        for hook in literal_unroll(FIELD_HOOKS):
+            if flags & hook[0]:
+                out[E_FIELD + hook[2]] = hook[4](x, radius, P)
     return out
 
 

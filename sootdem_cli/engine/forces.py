@@ -11,10 +11,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import literal_unroll, njit, prange
 
 from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.engine import params as p
+from sootdem_cli.engine.effects import FIELD_BITS, FIELD_HOOKS
 from sootdem_cli.engine.kernels.facets import (closest_point_body, closest_point_facet, spring_surface,
                                                surface_hamaker_force)
 from sootdem_cli.engine.kernels.pair import add_pair_force, coating_force, hamaker_force, spring_pair, unit_normal
@@ -343,6 +344,15 @@ def applied_force(x, vp, P, IP, f, acc, cnt):
 
 
 @njit(**KERNEL)
+def field_forces(lo, hi, x, radius, P, flags, f, cnt):
+    """The field effects of the registry (engine/effects: each acts on every primary by itself) on primaries
+    lo..hi-1, each where its bit is set."""
+    for hook in literal_unroll(FIELD_HOOKS):
+        if flags & hook[0]:
+            cnt[hook[1]] += hook[3](lo, hi, x, radius, P, f)
+
+
+@njit(**KERNEL)
 def sphere_geometry(x, P, IP, t):
     """Centre and radius of the shrinking coating sphere at time t (the centre follows the centre of mass)."""
     n = x.shape[0]
@@ -404,6 +414,8 @@ def forces_serial(particles, pairs, necks, bodies, params, scratch, vp, wp, t, d
         unary_range(0, n, x, v, w, vp, wp, radius, bodies, params, sphere, dt, soft_weight, f, fs, tq, acc0, cnt0)
     if (flags & p.EFF_APPLIED) != 0:
         applied_force(x, vp, P, IP, f, acc0, cnt0)
+    if (flags & FIELD_BITS) != 0:
+        field_forces(0, n, x, radius, P, flags, f, cnt0)
     add_soft_forces(0, n, soft_weight, f, fs)
 
 
@@ -457,6 +469,10 @@ def forces_parallel(particles, pairs, necks, bodies, params, scratch, vp, wp, t,
                         cnt[c])
     if (flags & p.EFF_APPLIED) != 0:
         applied_force(x, vp, P, IP, f, acc[0], cnt[0])
+    if (flags & FIELD_BITS) != 0:
+        for c in prange(n_chunks):
+            lo, hi = primary_range(n, c, n_chunks)
+            field_forces(lo, hi, x, radius, P, flags, f, cnt[c])
     if soft:
         for c in prange(n_chunks):
             lo, hi = primary_range(n, c, n_chunks)

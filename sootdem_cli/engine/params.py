@@ -60,7 +60,10 @@ TABLE_S0 = 90
 TABLE_S1 = 91
 TABLE_INV_DS = 92
 NECK_REACH = 93      # run.r_verlet: how far the reference's necks act (REF_NECK_REACH)
-N_P = 96
+# Slots an effect that plugs in through the registry alone (engine/effects/, "field" effects) takes for its
+# parameters: each picks the next free ones in its own module; tests/test_effects.py checks they never overlap.
+EXTENSION_SLOTS = range(96, 128)
+N_P = 128
 
 # Integer settings.
 FLAGS = 0
@@ -103,18 +106,13 @@ REF_FACET_VDW = 1 << 21      # one van der Waals (and coating) force per facet o
 REF_FIRST_STEP = 1 << 22     # the leapfrog's start: springs advanced by two extra evaluations (§10)
 REF_NECK_REACH = 1 << 23     # a neck acts only while its centre distance is below run.r_verlet (§11)
 
-EFFECT_NAMES = {
-    EFF_CONTACT: "contact", EFF_NECK: "necks", EFF_VDW: "van der Waals", EFF_COAT_PAIR: "coating (pair)",
-    EFF_SUBSTRATE: "substrate", EFF_TIP: "AFM tip", EFF_SURF_COAT: "coating (substrate)",
-    EFF_SPHERE: "coating (shrinking sphere)", EFF_APPLIED: "applied force", EFF_WALLS: "box walls",
-    BREAK_PSI: "neck breaking (per-mode thresholds)", BREAK_STRENGTH: "neck breaking (per-neck strengths)",
-    SUBSTRATE_VDW: "substrate van der Waals", TIP_VDW: "tip van der Waals",
-}
+# Bits a registry-only effect takes (see EXTENSION_SLOTS). Each effect names its bits (BIT_NAMES).
+EXTENSION_BITS = tuple(1 << k for k in range(32, 48))
 
-# Counters of kernel evaluations, one per effect, so a test can prove an absent effect never ran.
+# Counters of kernel evaluations, one per effect, so a test can prove an absent effect never ran. Those of
+# the registry-only effects follow these (engine/effects COUNTER_NAMES, N_COUNTERS).
 C_CONTACT, C_NECK, C_VDW, C_COAT, C_SUBSTRATE, C_TIP, C_SURF_COAT, C_SPHERE, C_APPLIED, C_WALLS, \
     C_REBUILDS, C_STEPS, C_BREAKS = range(13)
-N_COUNTERS = 16
 COUNTER_NAMES = ("contact", "necks", "vdw", "coating_pair", "substrate", "tip", "coating_substrate",
                  "coating_sphere", "applied_force", "walls", "neighbor_rebuilds", "steps", "necks_broken")
 

@@ -9,6 +9,7 @@ import numba
 import numpy as np
 
 from sootdem_cli.engine import params as p
+from sootdem_cli.engine.effects import COUNTER_NAMES, FIELD_EFFECTS
 from sootdem_cli.engine.energy import STORED_NAMES, neck_energies, stored_energies
 from sootdem_cli.engine.loop import advance, evaluate_forces, rebuild_lists, soft_weight_at
 from sootdem_cli.engine.state import EngineState
@@ -140,7 +141,9 @@ class Simulation:
     def energies(self) -> dict:
         s = self.state
         stored = stored_energies(s.particles, s.pairs, s.necks, s.bodies, s.params)
-        out = {name: float(val) for name, val in zip(STORED_NAMES, stored)}
+        # A field effect that is off has no entry (its ledger line would be zero in every run without it).
+        off = {effect.ENERGIES[0] for effect in FIELD_EFFECTS if not self.has(effect.BITS[0])}
+        out = {name: float(val) for name, val in zip(STORED_NAMES, stored) if name not in off}
         ledger = s.books.ledger
         for k, name in enumerate(p.LEDGER_NAMES):
             out[name] = float(ledger[k])
@@ -150,7 +153,7 @@ class Simulation:
         out["work_external"] -= half * float(ledger[p.L_WORK_POWER])
         out["work_tip"] -= half * float(ledger[p.L_TIP_POWER])
         kinetic = out["kinetic_translational"] + out["kinetic_rotational"]
-        potential = sum(out[k] for k in STORED_NAMES[2:])
+        potential = sum(out.get(k, 0.0) for k in STORED_NAMES[2:])
         dissipated = out["dissipated_damping"] + out["dissipated_friction"] + out["dissipated_fracture"]
         work = out["work_external"] + out["work_tip"]
         out["kinetic"] = kinetic
@@ -165,7 +168,9 @@ class Simulation:
         return neck_energies(s.particles, s.necks, s.params)
 
     def counters(self) -> dict:
-        return {name: int(self.state.books.counters[k]) for k, name in enumerate(p.COUNTER_NAMES)}
+        """Kernel evaluations per effect (a field effect that is off has no entry, as in energies)."""
+        off = {effect.COUNTERS[0] for effect in FIELD_EFFECTS if not self.has(effect.BITS[0])}
+        return {name: int(self.state.books.counters[k]) for k, name in enumerate(COUNTER_NAMES) if name not in off}
 
     def alive_necks(self) -> np.ndarray:
         necks = self.state.necks

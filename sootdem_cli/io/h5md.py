@@ -84,10 +84,9 @@ OBSERVABLE_UNITS: dict[str, str] = {
     "applied_force": "N",
     "max_overlap": "m",
     # the energy ledger and the morphology the run driver records at every dump (docs/outputs.md)
+    # (each effect's stored energy is named *_elastic or *_potential: the suffix rules give it J)
     **{name: "J" for name in (
-        "kinetic", "kinetic_translational", "kinetic_rotational", "potential", "contact_elastic", "neck_elastic",
-        "vdw_potential", "coating_potential", "substrate_elastic", "substrate_vdw_potential", "tip_elastic",
-        "tip_vdw_potential", "substrate_coating_potential", "dissipated", "dissipated_damping",
+        "kinetic", "kinetic_translational", "kinetic_rotational", "potential", "dissipated", "dissipated_damping",
         "dissipated_friction", "dissipated_fracture", "work", "work_external", "work_tip", "energy_total")},
     "energy_balance_error": "",
     **{f"convexity_{kind}": "" for kind in ("3d", "2d_xy", "2d_xz", "2d_yz", "2d_mean")},
@@ -115,7 +114,7 @@ NECK_DATA_UNITS: dict[str, str] = {
     "gap": "m",
 }
 
-_SUFFIX_UNITS = (("energy", "J"), ("_work", "J"), ("_force", "N"), ("_torque", "N m"), ("_z", "m"),
+_SUFFIX_UNITS = (("energy", "J"), ("_elastic", "J"), ("_potential", "J"), ("_work", "J"), ("_force", "N"), ("_torque", "N m"), ("_z", "m"),
                  ("_position", "m"), ("_velocity", "m s-1"), ("_count", ""))
 
 

@@ -487,7 +487,7 @@ class ModeRun:
         if self.energy0 is None:
             self.energy0 = e["total"]
         # The stored potentials: every stored energy after the two kinetic ones.
-        scale = e["kinetic"] + sum(abs(e[k]) for k in STORED_NAMES[E_CONTACT:])
+        scale = e["kinetic"] + sum(abs(e.get(k, 0.0)) for k in STORED_NAMES[E_CONTACT:])
         scale += e["dissipated"] + abs(e["work"])
         self.energy_scale = max(self.energy_scale, scale, abs(self.energy0))
         e["energy_total"] = e.pop("total")

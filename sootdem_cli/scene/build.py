@@ -8,7 +8,7 @@ import numpy as np
 from sootdem_cli.deck.schema import model_behaviour
 from sootdem_cli.deck.schema import TABLES
 from sootdem_cli.engine.effects import applied_load as applied_load_effect
-from sootdem_cli.engine.effects import pack_effects, tip, walls
+from sootdem_cli.engine.effects import pack_effects, start_effects, tip, walls
 from sootdem_cli.engine.effects.values import value
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.neighbors import list_radius
@@ -70,8 +70,8 @@ def make_scene(tables: dict, x, radius=None, *, r_part: float = 14e-9, rho: floa
     What a mode adds to its deck's tables comes in as arguments, so that the packed parameters have one
     writer: ``box`` (m, side of the closed box of generate: reflecting walls), ``tip_apex_z`` (m, where the
     AFM tip's apex starts) and ``record_period`` (steps between force-curve samples), ``applied_load``
-    (force N, primary i, primary j: deform's pair pushed apart, switched on by the run when it is due). A
-    shrinking coating sphere starts around the whole aggregate and reaches zero radius at run.t_tot.
+    (force N, primary i, primary j: deform's pair pushed apart, switched on by the run when it is due). The
+    effects that depend on where the primaries start (the coating sphere, the anchor point) set themselves.
     """
     x = np.asarray(x, np.float64).reshape(-1, 3)
     radius = np.full(len(x), r_part) if radius is None else np.asarray(radius, np.float64)
@@ -81,14 +81,7 @@ def make_scene(tables: dict, x, radius=None, *, r_part: float = 14e-9, rho: floa
     tip.place(P, IP, tip_apex_z, record_period)
     if applied_load is not None:
         applied_load_effect.place(P, IP, *applied_load)
-    t_tot = tables.get("run", {}).get("t_tot")
-    if IP[p.FLAGS] & p.EFF_SPHERE and t_tot is not None and len(x):
-        centre = x.mean(axis=0)
-        if IP[p.HEMISPHERE]:
-            centre[2] = 0.0
-        r0 = float(np.linalg.norm(x - centre, axis=1).max())
-        P[p.SPHERE_R0] = r0
-        P[p.SPHERE_U] = r0 / float(t_tot)
+    start_effects(tables, P, IP, x, radius)
     kwargs = {}
     if necks is not None:
         kwargs["necks"] = necks

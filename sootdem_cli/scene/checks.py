@@ -249,6 +249,15 @@ def time_step_limits(scene) -> TimeStepLimits:
             continue
         base, where = springs
         add(acting[where], base, where == "wall")
+    for effect in EFFECTS:
+        # Springs to fixed points (no dashpot): k / m on the diagonal of each tied primary's translations.
+        if hasattr(effect, "point_springs") and scene.has(effect.BITS[0]):
+            tied, k = effect.point_springs(P)
+            dofs = (6 * np.asarray(tied)[:, None] + np.arange(3)).ravel()
+            rows, cols, vals = parts["k"]
+            rows.append(dofs)
+            cols.append(dofs)
+            vals.append(k * inv_sqrt[dofs] ** 2)
     import scipy.sparse as sp
 
     dim = 6 * n

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sootdem_cli.engine import params as p
+from sootdem_cli.engine.effects import EFFECT_NAMES
 
 
 @dataclass
@@ -66,7 +67,7 @@ class Scene:
         return bool(self.IP[p.FLAGS] & bit)
 
     def active_effects(self) -> list[str]:
-        return [name for bit, name in p.EFFECT_NAMES.items() if self.IP[p.FLAGS] & bit]
+        return [name for bit, name in EFFECT_NAMES.items() if self.IP[p.FLAGS] & bit]
 
 
 def new_parameter_vectors():

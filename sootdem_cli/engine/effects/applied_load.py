@@ -5,7 +5,8 @@ Kernel: engine/forces.py (applied_force)."""
 from sootdem_cli.engine import params as p
 
 TABLE = None
-BITS = (p.EFF_APPLIED,)
+BIT_NAMES = {p.EFF_APPLIED: "applied force"}
+BITS = tuple(BIT_NAMES)  # the first is the effect's own; the others refine it
 COUNTERS = ("applied_force",)
 ENERGIES = ()
 

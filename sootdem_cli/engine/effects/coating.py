@@ -2,6 +2,8 @@
 "hemisphere" on a substrate) and the wetted substrate (model.md §9). Kernels: engine/kernels/pair.py
 (coating_force), engine/forces.py (sphere_range, sphere_geometry; body_range for the wetted substrate)."""
 
+import numpy as np
+
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.kernels.pair import coating_energy, coating_force
 from sootdem_cli.spec import GE0, GT0, bool_key, make_table, real_key, str_key
@@ -17,7 +19,9 @@ SCHEMA = make_table(TABLE, "capillary forces of a liquid coating", [
     real_key(TABLE, "drag_coefficient", "kg/s", None, "drag of the shrinking (hemi)sphere", GE0),
     bool_key(TABLE, "wet_substrate", True, "capillary pull toward the substrate too (with [substrate])"),
 ], effect=True, modes=("restructure",))
-BITS = (p.EFF_COAT_PAIR, p.EFF_SPHERE, p.EFF_SURF_COAT)
+BIT_NAMES = {p.EFF_COAT_PAIR: "coating (pair)", p.EFF_SPHERE: "coating (shrinking sphere)",
+             p.EFF_SURF_COAT: "coating (substrate)"}
+BITS = tuple(BIT_NAMES)  # the first is the effect's own; the others refine it
 COUNTERS = ("coating_pair", "coating_sphere", "coating_substrate")
 ENERGIES = ("coating_potential", "substrate_coating_potential")
 
@@ -41,6 +45,18 @@ def pack(tables, P, IP, r_part, cutoff) -> int:
         P[p.SCOAT_RATE] = float(coating["f_coat_drop_rate"])
         flags |= p.EFF_SURF_COAT
     return flags
+
+
+def start(tables, P, IP, x, radius) -> None:
+    """A shrinking sphere starts around the whole aggregate and reaches zero radius at run.t_tot."""
+    t_tot = (tables.get("run") or {}).get("t_tot")
+    if IP[p.FLAGS] & p.EFF_SPHERE and t_tot is not None and len(x):
+        centre = x.mean(axis=0)
+        if IP[p.HEMISPHERE]:
+            centre[2] = 0.0
+        r0 = float(np.linalg.norm(x - centre, axis=1).max())
+        P[p.SPHERE_R0] = r0
+        P[p.SPHERE_U] = r0 / float(t_tot)
 
 
 # The pair law of model = "pair" as the kernels evaluate it (see vdw.py).

@@ -9,7 +9,8 @@ from sootdem_cli.spec import make_table
 TABLE = "contact"
 SCHEMA = make_table(TABLE, "particle-particle frictional contact (unbonded pairs)",
                     friction_params(TABLE, "particle-particle"), effect=True)
-BITS = (p.EFF_CONTACT,)
+BIT_NAMES = {p.EFF_CONTACT: "contact"}
+BITS = tuple(BIT_NAMES)  # the first is the effect's own; the others refine it
 COUNTERS = ("contact",)
 ENERGIES = ("contact_elastic",)
 # Its springs in the time-step check (scene/checks.py): the slots they start at, between touching primaries.

@@ -41,7 +41,9 @@ SCHEMA = make_table(TABLE, "necks (solid bonds) between primaries: springs, plac
             "energy k xi^2 / 2, or the reference's k xi^2 (converted XML decks; §6.3); default \"reference\" "
             "under model.physics = \"reference\", else \"true\"", ("true", "reference")),
 ], effect=True, modes=("neck", "deposit", "deform", "afm", "restructure"))
-BITS = (p.EFF_NECK, p.BREAK_PSI, p.BREAK_STRENGTH)
+BIT_NAMES = {p.EFF_NECK: "necks", p.BREAK_PSI: "neck breaking (per-mode thresholds)",
+             p.BREAK_STRENGTH: "neck breaking (per-neck strengths)"}
+BITS = tuple(BIT_NAMES)  # the first is the effect's own; the others refine it
 COUNTERS = ("necks", "necks_broken")
 ENERGIES = ("neck_elastic", "dissipated_fracture")
 SPRINGS = (p.BOND, "necks")  # the time-step check's springs (see contact.py)

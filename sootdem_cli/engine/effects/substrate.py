@@ -13,7 +13,8 @@ SCHEMA = make_table(TABLE, "square substrate in the plane z = 0, centred at the 
     real_key(TABLE, "A", "J", 1e-19, "particle-substrate Hamaker constant", GE0),
     real_key(TABLE, "h0", "m", 1e-9, "particle-substrate saturation distance", GT0),
 ], effect=True, modes=("deposit", "afm", "restructure"))
-BITS = (p.EFF_SUBSTRATE, p.SUBSTRATE_VDW)
+BIT_NAMES = {p.EFF_SUBSTRATE: "substrate", p.SUBSTRATE_VDW: "substrate van der Waals"}
+BITS = tuple(BIT_NAMES)  # the first is the effect's own; the others refine it
 COUNTERS = ("substrate",)
 ENERGIES = ("substrate_elastic", "substrate_vdw_potential")
 SPRINGS = (p.SUBSTRATE, "wall")  # the time-step check's springs: every primary against an immovable wall

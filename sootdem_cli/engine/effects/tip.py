@@ -19,7 +19,8 @@ SCHEMA = make_table(TABLE, "three-facet pyramidal AFM tip and its motion", [
     real_key(TABLE, "reversal_sharpness", "1/s", 1e8, "rate of the tanh velocity reversal (hard-coded upstream)",
              GT0),
 ], effect=True, modes=("afm",))
-BITS = (p.EFF_TIP, p.TIP_VDW)
+BIT_NAMES = {p.EFF_TIP: "AFM tip", p.TIP_VDW: "tip van der Waals"}
+BITS = tuple(BIT_NAMES)  # the first is the effect's own; the others refine it
 COUNTERS = ("tip",)
 ENERGIES = ("tip_elastic", "tip_vdw_potential", "work_tip")
 SPRINGS = (p.TIP, "wall")  # the time-step check's springs: every primary against an immovable wall

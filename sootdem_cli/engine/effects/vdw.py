@@ -12,7 +12,8 @@ SCHEMA = make_table(TABLE, "Hamaker sphere-sphere van der Waals attraction", [
     real_key(TABLE, "h0", "m", 1e-9, "saturation distance (the surface gap is clamped at h0)", GT0),
     real_key(TABLE, "cutoff", "m", None, "centre-distance cutoff (default run.r_verlet)", GT0),
 ], effect=True)
-BITS = (p.EFF_VDW,)
+BIT_NAMES = {p.EFF_VDW: "van der Waals"}
+BITS = tuple(BIT_NAMES)  # the first is the effect's own; the others refine it
 COUNTERS = ("vdw",)
 ENERGIES = ("vdw_potential",)
 

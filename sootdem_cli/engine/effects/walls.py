@@ -4,7 +4,8 @@
 from sootdem_cli.engine import params as p
 
 TABLE = None
-BITS = (p.EFF_WALLS,)
+BIT_NAMES = {p.EFF_WALLS: "box walls"}
+BITS = tuple(BIT_NAMES)  # the first is the effect's own; the others refine it
 COUNTERS = ("walls",)
 ENERGIES = ()
 
