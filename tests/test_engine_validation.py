@@ -474,7 +474,9 @@ def test_parallel_path_matches_the_serial_one():
     necks = insert_necks(x, np.full(len(x), R), 1e-12).necks
     necks = necks[rng.random(len(necks)) < 0.5]
     v = rng.normal(0.0, 0.5, x.shape)
-    tables = {"run": {"dt": 2e-14, "r_verlet": 50e-9}, "contact": {}, "neck": {}, "vdw": {}}
+    # ... a field effect too: the anchor ties the last primary, which only the last thread's range holds
+    tables = {"run": {"dt": 2e-14, "r_verlet": 50e-9}, "contact": {}, "neck": {}, "vdw": {},
+              "anchor": {"primary": len(x) - 1, "k": 0.05, "point_z": -1e-9}}
     runs = []
     for threads in (1, 2):
         sim = Simulation(make_scene(tables, x, v=v, necks=necks), threads=threads)
@@ -484,6 +486,7 @@ def test_parallel_path_matches_the_serial_one():
     serial, parallel = runs
     assert serial.counters() == parallel.counters()
     assert serial.counters()["contact"] > 0 and serial.counters()["necks"] > 0
+    assert serial.counters()["anchor"] == 301
     scale = np.abs(serial.state.particles.x - x).max()
     assert scale > 1e-12
     assert np.abs(serial.state.particles.x - parallel.state.particles.x).max() < 1e-9 * scale
