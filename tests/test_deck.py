@@ -10,7 +10,8 @@ import pytest
 from sootdem_cli.deck import schema
 from sootdem_cli.deck.derived import format_report, particle_mass, stability_report
 from sootdem_cli.deck.load import load_deck, parse_override
-from sootdem_cli.engine import params as p
+from sootdem_cli import spec
+from sootdem_cli.engine import params
 from sootdem_cli.engine.effects.neck import BOND_NAMES, energy_convention
 from sootdem_cli.errors import DeckError
 
@@ -55,9 +56,9 @@ def error_of(path, overrides=(), **kw) -> DeckError:
 def test_every_default_satisfies_its_own_type_range_and_choices():
     py_types = {"real": float, "int": int, "str": str, "bool": bool, "path": str, "list": list}
     for p in schema.all_params():
-        assert p.type in schema.TYPES, p.key
+        assert p.type in spec.TYPES, p.key
         assert all(m == "*" or m in schema.MODES for m in p.modes), p.key
-        if p.default is None or p.default is schema.REQUIRED:
+        if p.default is None or p.default is spec.REQUIRED:
             continue
         assert type(p.default) is py_types[p.type], p.key
         if p.range is not None:
@@ -103,7 +104,7 @@ def test_architecture_keys_are_in_the_schema():
         table, name = key.split(".")
         assert name in schema.TABLES[table].params, key
     for table in ("contact", "substrate", "tip"):
-        assert set(p.FRICTION_KEYS) <= set(schema.TABLES[table].params)
+        assert set(params.FRICTION_KEYS) <= set(schema.TABLES[table].params)
     assert set(BOND_NAMES) <= set(schema.TABLES["neck"].params)
     assert schema.param("tip", "A").default == 1e-18
     assert schema.param("contact", "gamma_r").default == 2.5e-10

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from sootdem_cli.engine import params as p
-from sootdem_cli.engine.kernels.pair import hamaker_energy, hamaker_force
+from sootdem_cli.engine.effects.vdw import hamaker_energy, hamaker_force
 from sootdem_cli.engine.simulation import Simulation
 from sootdem_cli.scene.build import make_scene
 

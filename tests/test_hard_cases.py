@@ -22,7 +22,7 @@ from sootdem_cli.cli import main
 from sootdem_cli.deck.derived import stability_report
 from sootdem_cli.deck.load import load_deck
 from sootdem_cli.engine import params as p
-from sootdem_cli.engine.kernels.pair import hamaker_force
+from sootdem_cli.engine.effects.vdw import hamaker_force
 from sootdem_cli.engine.simulation import Simulation
 from sootdem_cli.errors import DeckError, RunError
 from sootdem_cli.io.aggregates import Aggregate, write_aggregate

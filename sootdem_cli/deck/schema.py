@@ -35,8 +35,8 @@ MODE_ALIASES: dict[str, tuple[str, str]] = {
 }
 
 from sootdem_cli.engine.effects import EFFECTS
-from sootdem_cli.spec import (GE0, GT0, REQUIRED, SEED, TYPES, UNIT_INTERVAL, Param, Range, Table, bool_key,
-                              format_value, int_key, make_table, path_key, real_key, str_key)
+from sootdem_cli.spec import (GE0, GT0, REQUIRED, SEED, Param, Range, Table, bool_key, int_key, make_table,
+                              path_key, real_key, str_key)
 
 _ALL_BUT_GENERATE = ("neck", "deposit", "deform", "afm", "restructure")
 

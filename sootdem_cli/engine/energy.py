@@ -14,9 +14,11 @@ from numba import literal_unroll, njit
 from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.effects import FIELD_BITS, FIELD_ENERGIES, FIELD_HOOKS
+from sootdem_cli.engine.effects.coating import coating_antiderivative, coating_energy
+from sootdem_cli.engine.effects.neck import neck_terms
+from sootdem_cli.engine.effects.vdw import hamaker_energy
 from sootdem_cli.engine.kernels.facets import closest_point_body, closest_point_facet, surface_hamaker_energy
-from sootdem_cli.engine.kernels.pair import _coating_antiderivative, coating_energy, hamaker_energy
-from sootdem_cli.engine.kernels.shear import mode_energy, spring_energy
+from sootdem_cli.engine.kernels.shear import spring_energy
 from sootdem_cli.engine.neighbors import BONDED
 
 # The built-in effects' stored energies, then those of the registry's field effects.
@@ -51,19 +53,8 @@ def _body_energy(x, radius, tris, oz, hist, P, base, A, h0, use_vdw, fmax, dc, r
             if use_coat:
                 # The substrate's coating force has no cutoff: its potential is taken to vanish far away.
                 far = 0.5 * fmax * (dc + math.log(2.0) / rate)
-                coat += -(far - _coating_antiderivative(dist, fmax, dc, rate))
+                coat += -(far - coating_antiderivative(dist, fmax, dc, rate))
     return elastic, vdw, coat
-
-
-@njit(**KERNEL, inline="always")
-def neck_terms(k, x, radius, neck_ij, neck_hist, P):
-    """Neck k's extension (gap, > 0 in tension) and the elastic energies 1/2 k xi^2 of its four springs."""
-    i = neck_ij[k, 0]
-    j = neck_ij[k, 1]
-    ext = math.sqrt((x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2) - radius[i] \
-        - radius[j]
-    return (ext, 0.5 * P[p.BOND + p.K_N] * ext * ext, mode_energy(neck_hist, k, 0, P[p.BOND + p.K_T]),
-            mode_energy(neck_hist, k, 1, P[p.BOND + p.K_R]), mode_energy(neck_hist, k, 2, P[p.BOND + p.K_O]))
 
 
 @njit(**KERNEL)
@@ -121,21 +112,3 @@ def stored_energies(particles, pairs, necks, bodies, params):
                 out[E_FIELD + hook[2]] = hook[4](x, radius, P)
     return out
 
-
-@njit(**KERNEL)
-def neck_energies(particles, necks, params):
-    """Per-neck elastic energies (K, 5): tensile normal, compressive normal, tangential, rolling, torsional.
-
-    True elastic energies 1/2 k xi^2 (the reference's dumps omit the 1/2, quirk 4). The normal spring is
-    split by sign so that compression is reported instead of dropped (quirk 15).
-    """
-    x, radius, P = particles.x, particles.radius, params.P
-    neck_ij, neck_hist, neck_alive = necks.ij, necks.hist, necks.alive
-    K = neck_ij.shape[0]
-    out = np.zeros((K, 5))
-    for k in range(K):
-        if not neck_alive[k]:
-            continue
-        ext, e_n, out[k, 2], out[k, 3], out[k, 4] = neck_terms(k, x, radius, neck_ij, neck_hist, P)
-        out[k, 0 if ext > 0.0 else 1] = e_n
-    return out

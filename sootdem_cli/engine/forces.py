@@ -16,22 +16,16 @@ from numba import literal_unroll, njit, prange
 from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.effects import FIELD_BITS, FIELD_HOOKS
+from sootdem_cli.engine.effects.applied_load import applied_force
+from sootdem_cli.engine.effects.coating import coating_force, sphere_geometry, sphere_range
+from sootdem_cli.engine.effects.neck import neck_range
+from sootdem_cli.engine.effects.vdw import hamaker_force
 from sootdem_cli.engine.kernels.facets import (closest_point_body, closest_point_facet, spring_surface,
                                                surface_hamaker_force)
-from sootdem_cli.engine.kernels.pair import add_pair_force, coating_force, hamaker_force, spring_pair, unit_normal
+from sootdem_cli.engine.kernels.pair import add_pair_force, spring_pair, unit_normal
 from sootdem_cli.engine.kernels.shear import release_springs
 from sootdem_cli.engine.neighbors import BONDED, NEAR, TOUCHING
 
-# Per-chunk accumulator slots.
-A_DAMP = 0
-A_FRIC = 1
-A_WORK = 2
-A_TIP_WORK = 3
-A_TIP_FZ = 4           # z force of the tip's contacts on the primaries
-A_BODY_OVERLAP = 5     # largest overlap of a primary with a rigid body, relative to its radius
-A_BODY_OVERLAP_I = 6   # ... and that primary
-A_TIP_FZ_SOFT = 7      # z force of the tip's soft forces on the primaries, without the impulse weight
-N_ACC = 8
 # Per-primary state bit of each rigid body (EngineState.body_touch).
 BODY_TOUCHING = np.uint8(1)
 # Stands in for the sphere geometry when there is no sphere (a global array: no allocation per step).
@@ -119,42 +113,11 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
                 n_coat += 1
             if fc != 0.0:
                 add_pair_force(fs_out, i, j, -fc * nx, -fc * ny, -fc * nz)
-    acc[A_DAMP] += damp
-    acc[A_FRIC] += fric
+    acc[p.A_DAMP] += damp
+    acc[p.A_FRIC] += fric
     cnt[p.C_CONTACT] += n_contact
     cnt[p.C_VDW] += n_vdw
     cnt[p.C_COAT] += n_coat
-
-
-@njit(**KERNEL)
-def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P, flags, dt, f_out, tq_out, acc,
-               cnt):
-    """Bonded necks, evaluated whatever the distance of the pair (a neck never leaves a list), or, as in the
-    reference, only while the pair is closer than run.r_verlet (p.REF_NECK_REACH, model.md §11)."""
-    # (Tested only when asked for: a diverging run's infinite distances must still reach the kernel, whose
-    # non-finite force stops the run.)
-    limit_reach = (flags & p.REF_NECK_REACH) != 0
-    reach = P[p.NECK_REACH]
-    damp = 0.0
-    n_eval = 0
-    for k in range(k0, k1):
-        if not neck_alive[k]:
-            continue
-        i = neck_ij[k, 0]
-        j = neck_ij[k, 1]
-        dx = x[i, 0] - x[j, 0]
-        dy = x[i, 1] - x[j, 1]
-        dz = x[i, 2] - x[j, 2]
-        d = math.sqrt(dx * dx + dy * dy + dz * dz)
-        if limit_reach and d >= reach:
-            continue
-        nx, ny, nz = unit_normal(dx, dy, dz, d)
-        dmp, _ = spring_pair(i, j, nx, ny, nz, radius[i] + radius[j] - d, v, w, vp, wp, radius, neck_hist, k, P,
-                             p.BOND, True, flags, dt, f_out, tq_out)
-        damp += dmp
-        n_eval += 1
-    acc[A_DAMP] += damp
-    cnt[p.C_NECK] += n_eval
 
 
 @njit(**KERNEL)
@@ -202,9 +165,9 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
         fy = 0.0
         fz = 0.0
         delta = r - dist
-        if delta > acc[A_BODY_OVERLAP] * r:
-            acc[A_BODY_OVERLAP] = delta / r
-            acc[A_BODY_OVERLAP_I] = i
+        if delta > acc[p.A_BODY_OVERLAP] * r:
+            acc[p.A_BODY_OVERLAP] = delta / r
+            acc[p.A_BODY_OVERLAP_I] = i
         if delta > 0.0:
             fx, fy, fz, dmp, frc = spring_surface(i, nx, ny, nz, delta, v, w, vp, wp, radius, hist, P, base,
                                                   vfz, flags, dt, tq)
@@ -256,46 +219,15 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
             # A moving body does work on the system at the rate (force on the primaries) . (body velocity).
             work += (fz - soft_weight * fa * nz) * vfz
         n_eval += 1
-    acc[A_DAMP] += damp
-    acc[A_FRIC] += fric
+    acc[p.A_DAMP] += damp
+    acc[p.A_FRIC] += fric
     if is_tip:
-        acc[A_TIP_WORK] += work
-        acc[A_TIP_FZ] += contact_fz
-        acc[A_TIP_FZ_SOFT] += soft_fz
+        acc[p.A_TIP_WORK] += work
+        acc[p.A_TIP_FZ] += contact_fz
+        acc[p.A_TIP_FZ_SOFT] += soft_fz
         cnt[p.C_TIP] += n_eval
     else:
         cnt[p.C_SUBSTRATE] += n_eval
-
-
-@njit(**KERNEL)
-def sphere_range(lo, hi, x, v, vp, radius, cx, cy, cz, R, P, lagged, f, acc, cnt):
-    """Drag of the shrinking coating sphere on the primaries at its surface (model.md §9.3)."""
-    u = P[p.SPHERE_U]
-    c = P[p.DRAG_C]
-    work = 0.0
-    n_eval = 0
-    for i in range(lo, hi):
-        dx = cx - x[i, 0]
-        dy = cy - x[i, 1]
-        dz = cz - x[i, 2]
-        dist = math.sqrt(dx * dx + dy * dy + dz * dz)
-        if abs(dist - R) >= radius[i] or dist == 0.0:
-            continue
-        ux = dx / dist
-        uy = dy / dist
-        uz = dz / dist
-        vd = v if lagged else vp
-        vr = vd[i, 0] * ux + vd[i, 1] * uy + vd[i, 2] * uz
-        fx = c * (u - vr) * ux
-        fy = c * (u - vr) * uy
-        fz = c * (u - vr) * uz
-        f[i, 0] += fx
-        f[i, 1] += fy
-        f[i, 2] += fz
-        work += fx * vp[i, 0] + fy * vp[i, 1] + fz * vp[i, 2]
-        n_eval += 1
-    acc[A_WORK] += work
-    cnt[p.C_SPHERE] += n_eval
 
 
 @njit(**KERNEL)
@@ -322,52 +254,12 @@ def unary_range(lo, hi, x, v, w, vp, wp, radius, bodies, params, sphere, dt, sof
 
 
 @njit(**KERNEL)
-def applied_force(x, vp, P, IP, f, acc, cnt):
-    """Constant force pushing two chosen primaries apart along their line of centres (model.md §9.5)."""
-    i = IP[p.APPLIED_I]
-    j = IP[p.APPLIED_J]
-    dx = x[i, 0] - x[j, 0]
-    dy = x[i, 1] - x[j, 1]
-    dz = x[i, 2] - x[j, 2]
-    d = math.sqrt(dx * dx + dy * dy + dz * dz)
-    if d == 0.0:
-        return
-    F = P[p.APPLIED_F] / d
-    f[i, 0] += F * dx
-    f[i, 1] += F * dy
-    f[i, 2] += F * dz
-    f[j, 0] -= F * dx
-    f[j, 1] -= F * dy
-    f[j, 2] -= F * dz
-    acc[A_WORK] += F * (dx * (vp[i, 0] - vp[j, 0]) + dy * (vp[i, 1] - vp[j, 1]) + dz * (vp[i, 2] - vp[j, 2]))
-    cnt[p.C_APPLIED] += 1
-
-
-@njit(**KERNEL)
 def field_forces(lo, hi, x, radius, P, flags, f, cnt):
     """The field effects of the registry (engine/effects: each acts on every primary by itself) on primaries
     lo..hi-1, each where its bit is set."""
     for hook in literal_unroll(FIELD_HOOKS):
         if flags & hook[0]:
             cnt[hook[1]] += hook[3](lo, hi, x, radius, P, f)
-
-
-@njit(**KERNEL)
-def sphere_geometry(x, P, IP, t):
-    """Centre and radius of the shrinking coating sphere at time t (the centre follows the centre of mass)."""
-    n = x.shape[0]
-    out = np.zeros(4)
-    for i in range(n):
-        out[0] += x[i, 0]
-        out[1] += x[i, 1]
-        out[2] += x[i, 2]
-    out[0] /= n
-    out[1] /= n
-    out[2] /= n
-    if IP[p.HEMISPHERE]:
-        out[2] = 0.0
-    out[3] = max(P[p.SPHERE_R0] - P[p.SPHERE_U] * t, 0.0)
-    return out
 
 
 @njit(**KERNEL, inline="always")

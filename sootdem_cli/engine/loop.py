@@ -20,14 +20,13 @@ from numba import njit, prange
 
 from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.engine import params as p
-from sootdem_cli.engine.forces import (A_BODY_OVERLAP, A_BODY_OVERLAP_I, A_DAMP, A_FRIC, A_TIP_FZ, A_TIP_FZ_SOFT,
-                                       A_TIP_WORK, A_WORK, forces_parallel, forces_serial, primary_range)
+from sootdem_cli.engine.effects.neck import break_necks
+from sootdem_cli.engine.forces import forces_parallel, forces_serial, primary_range
 
 # A primary pressed into a rigid body (substrate, tip) by more than this fraction of its radius stops the run.
 MAX_BODY_OVERLAP = 0.5
-from sootdem_cli.engine.energy import neck_terms
 from sootdem_cli.engine.kernels.pair import log_cosh
-from sootdem_cli.engine.neighbors import BONDED, TOUCHING, build, find_slot
+from sootdem_cli.engine.neighbors import build
 from sootdem_cli.engine.records import Pairs
 
 
@@ -110,15 +109,15 @@ def step_forces(use_parallel, particles, pairs, necks, bodies, params, books, sc
     overlap = 0.0
     overlap_i = -1
     for c in range(acc.shape[0]):
-        if acc[c, A_BODY_OVERLAP] > overlap:
-            overlap = acc[c, A_BODY_OVERLAP]
-            overlap_i = int(acc[c, A_BODY_OVERLAP_I])
-        damping += acc[c, A_DAMP]
-        ledger[p.L_FRICTION] += acc[c, A_FRIC]
-        work += acc[c, A_WORK]
-        tip_work += acc[c, A_TIP_WORK]
-        tip_fz += acc[c, A_TIP_FZ]
-        tip_soft_fz += acc[c, A_TIP_FZ_SOFT]
+        if acc[c, p.A_BODY_OVERLAP] > overlap:
+            overlap = acc[c, p.A_BODY_OVERLAP]
+            overlap_i = int(acc[c, p.A_BODY_OVERLAP_I])
+        damping += acc[c, p.A_DAMP]
+        ledger[p.L_FRICTION] += acc[c, p.A_FRIC]
+        work += acc[c, p.A_WORK]
+        tip_work += acc[c, p.A_TIP_WORK]
+        tip_fz += acc[c, p.A_TIP_FZ]
+        tip_soft_fz += acc[c, p.A_TIP_FZ_SOFT]
         for k in range(cnt.shape[1]):
             counters[k] += cnt[c, k]
     step_dt = weight * P[p.DT]
@@ -242,62 +241,6 @@ def kick_check_parallel(n_chunks, particles, dt, use_walls, box, max_speed2):
             bad = found[c, 0]
             code = found[c, 1]
     return bad, code, walls
-
-
-@njit(**KERNEL)
-def break_necks(step, x, radius, pairs, necks, params, ledger):
-    """Break the necks whose strain exceeds their threshold; the pair becomes an ordinary contact pair."""
-    P = params.P
-    IP = params.IP
-    neck_ij, neck_hist, neck_alive, neck_strength = necks.ij, necks.hist, necks.alive, necks.strength
-    neck_break_step, neck_break_mode = necks.break_step, necks.break_mode
-    row_start, nbr, hist, pstate = pairs.row_start, pairs.nbr, pairs.hist, pairs.pstate
-    flags = IP[p.FLAGS]
-    by_psi = (flags & p.BREAK_PSI) != 0
-    by_strength = (flags & p.BREAK_STRENGTH) != 0
-    # The criteria compare factor * k xi^2: the true energy (factor 1/2) or the reference's measure (factor 1).
-    scale = 2.0 * P[p.BREAK_ENERGY_FACTOR]
-    n_broken = 0
-    for k in range(neck_ij.shape[0]):
-        if not neck_alive[k]:
-            continue
-        i = neck_ij[k, 0]
-        j = neck_ij[k, 1]
-        ext, true_n, true_t, true_r, true_o = neck_terms(k, x, radius, neck_ij, neck_hist, P)
-        e_n = scale * true_n if ext > 0.0 else 0.0
-        e_t = scale * true_t
-        e_r = scale * true_r
-        e_o = scale * true_o
-        mode = 0
-        if by_psi:
-            if e_n > P[p.PSI_N]:
-                mode = 1
-            elif e_t > P[p.PSI_T]:
-                mode = 2
-            elif e_r > P[p.PSI_R]:
-                mode = 3
-            elif e_o > P[p.PSI_O]:
-                mode = 4
-        if mode == 0 and by_strength and e_n + e_t + e_r + e_o >= neck_strength[k]:
-            mode = 5
-        if mode == 0:
-            continue
-        # The stored elastic energy of a broken neck is the fracture energy.
-        ledger[p.L_FRACTURE] += true_n + true_t + true_r + true_o
-        neck_alive[k] = 0
-        neck_break_step[k] = step
-        neck_break_mode[k] = mode
-        for m in range(3):
-            for c in range(3):
-                neck_hist[k, m, c] = 0.0
-        s = find_slot(row_start, nbr, i, j)
-        if s >= 0:
-            pstate[s] = pstate[s] & ~(BONDED | TOUCHING)
-            for m in range(3):
-                for c in range(3):
-                    hist[s, m, c] = 0.0
-        n_broken += 1
-    return n_broken
 
 
 @njit(**KERNEL)

@@ -124,6 +124,17 @@ N_LEDGER = 8
 LEDGER_NAMES = ("dissipated_damping", "dissipated_friction", "dissipated_fracture", "work_external",
                 "work_tip")
 
+# Per-chunk accumulator slots of a force evaluation (Scratch.acc), summed over the chunks by the loop.
+A_DAMP = 0
+A_FRIC = 1
+A_WORK = 2
+A_TIP_WORK = 3
+A_TIP_FZ = 4           # z force of the tip's contacts on the primaries
+A_BODY_OVERLAP = 5     # largest overlap of a primary with a rigid body, relative to its radius
+A_BODY_OVERLAP_I = 6   # ... and that primary
+A_TIP_FZ_SOFT = 7      # z force of the tip's soft forces on the primaries, without the impulse weight
+N_ACC = 8
+
 # Tip state vector.
 # TS_SOFT_FZ: z force of the tip's soft forces on the primaries at their last evaluation (no impulse weight).
 TS_OFFSET, TS_VZ, TS_F_RAW, TS_F_APP, TS_DF_APP, TS_CANTILEVER_WORK, TS_SOFT_FZ = range(7)

@@ -10,7 +10,8 @@ import numpy as np
 
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.effects import COUNTER_NAMES, FIELD_EFFECTS
-from sootdem_cli.engine.energy import STORED_NAMES, neck_energies, stored_energies
+from sootdem_cli.engine.effects.neck import neck_energies
+from sootdem_cli.engine.energy import STORED_NAMES, stored_energies
 from sootdem_cli.engine.loop import advance, evaluate_forces, rebuild_lists, soft_weight_at
 from sootdem_cli.engine.state import EngineState
 from sootdem_cli.errors import RunError

@@ -13,7 +13,6 @@ import numpy as np
 from sootdem_cli.engine import neighbors
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.effects import N_COUNTERS
-from sootdem_cli.engine.forces import N_ACC
 from sootdem_cli.engine.records import PERSISTENT, Bodies, Books, Necks, Pairs, Params, Particles, Scratch
 
 
@@ -58,7 +57,7 @@ class EngineState:
             record=np.zeros((max(scene.record_capacity, 1), 4)), record_n=np.zeros(1, np.int64))
         scratch = Scratch(
             fbuf=np.zeros((n_chunks, buf_n, 3)), tqbuf=np.zeros((n_chunks, buf_n, 3)),
-            fsbuf=np.zeros((n_chunks, buf_n, 3)), acc=np.zeros((n_chunks, N_ACC)),
+            fsbuf=np.zeros((n_chunks, buf_n, 3)), acc=np.zeros((n_chunks, p.N_ACC)),
             cnt=np.zeros((n_chunks, N_COUNTERS), np.int64), status=np.zeros(4, np.int64))
         return cls(particles=particles, pairs=Pairs(*neighbors.empty_list(n, n_chunks)), necks=necks,
                    bodies=bodies, params=Params(P=scene.P.copy(), IP=scene.IP.copy()),

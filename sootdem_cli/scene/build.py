@@ -106,7 +106,8 @@ def with_soft_table(P, IP, radius, points: int):
     """
     from sootdem_cli.errors import DeckError
 
-    from sootdem_cli.engine.kernels.pair import coating_force, hamaker_force
+    from sootdem_cli.engine.effects.coating import coating_force
+    from sootdem_cli.engine.effects.vdw import hamaker_force
 
     if np.ptp(radius) > 0:
         raise DeckError("run.soft_table needs primaries of equal radii (the force law depends on both radii)",

@@ -2,10 +2,17 @@
 thresholds or per-neck strengths (model.md §5-6). Kernels: engine/kernels/pair.py (spring_pair, bonded),
 engine/forces.py (neck_range), breaking in engine/loop.py."""
 
+import math
+
 import numpy as np
+from numba import njit
 
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.effects.values import MOTION, value
+from sootdem_cli.engine.jit import KERNEL
+from sootdem_cli.engine.kernels.pair import spring_pair, unit_normal
+from sootdem_cli.engine.kernels.shear import mode_energy
+from sootdem_cli.engine.neighbors import BONDED, TOUCHING, find_slot
 from sootdem_cli.spec import GE0, GT0, UNIT_INTERVAL, bool_key, int_key, make_table, path_key, real_key, str_key
 
 TABLE = "neck"
@@ -71,3 +78,120 @@ def pack(tables, P, IP, r_part, cutoff) -> int:
     if neck.get("strengths", "none") not in (None, "none"):
         flags |= p.BREAK_STRENGTH
     return flags
+
+
+@njit(**KERNEL)
+def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P, flags, dt, f_out, tq_out, acc,
+               cnt):
+    """Bonded necks, evaluated whatever the distance of the pair (a neck never leaves a list), or, as in the
+    reference, only while the pair is closer than run.r_verlet (p.REF_NECK_REACH, model.md §11)."""
+    # (Tested only when asked for: a diverging run's infinite distances must still reach the kernel, whose
+    # non-finite force stops the run.)
+    limit_reach = (flags & p.REF_NECK_REACH) != 0
+    reach = P[p.NECK_REACH]
+    damp = 0.0
+    n_eval = 0
+    for k in range(k0, k1):
+        if not neck_alive[k]:
+            continue
+        i = neck_ij[k, 0]
+        j = neck_ij[k, 1]
+        dx = x[i, 0] - x[j, 0]
+        dy = x[i, 1] - x[j, 1]
+        dz = x[i, 2] - x[j, 2]
+        d = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if limit_reach and d >= reach:
+            continue
+        nx, ny, nz = unit_normal(dx, dy, dz, d)
+        dmp, _ = spring_pair(i, j, nx, ny, nz, radius[i] + radius[j] - d, v, w, vp, wp, radius, neck_hist, k, P,
+                             p.BOND, True, flags, dt, f_out, tq_out)
+        damp += dmp
+        n_eval += 1
+    acc[p.A_DAMP] += damp
+    cnt[p.C_NECK] += n_eval
+
+
+@njit(**KERNEL, inline="always")
+def neck_terms(k, x, radius, neck_ij, neck_hist, P):
+    """Neck k's extension (gap, > 0 in tension) and the elastic energies 1/2 k xi^2 of its four springs."""
+    i = neck_ij[k, 0]
+    j = neck_ij[k, 1]
+    ext = math.sqrt((x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2) - radius[i] \
+        - radius[j]
+    return (ext, 0.5 * P[p.BOND + p.K_N] * ext * ext, mode_energy(neck_hist, k, 0, P[p.BOND + p.K_T]),
+            mode_energy(neck_hist, k, 1, P[p.BOND + p.K_R]), mode_energy(neck_hist, k, 2, P[p.BOND + p.K_O]))
+
+
+@njit(**KERNEL)
+def neck_energies(particles, necks, params):
+    """Per-neck elastic energies (K, 5): tensile normal, compressive normal, tangential, rolling, torsional.
+
+    True elastic energies 1/2 k xi^2 (the reference's dumps omit the 1/2, quirk 4). The normal spring is
+    split by sign so that compression is reported instead of dropped (quirk 15).
+    """
+    x, radius, P = particles.x, particles.radius, params.P
+    neck_ij, neck_hist, neck_alive = necks.ij, necks.hist, necks.alive
+    K = neck_ij.shape[0]
+    out = np.zeros((K, 5))
+    for k in range(K):
+        if not neck_alive[k]:
+            continue
+        ext, e_n, out[k, 2], out[k, 3], out[k, 4] = neck_terms(k, x, radius, neck_ij, neck_hist, P)
+        out[k, 0 if ext > 0.0 else 1] = e_n
+    return out
+
+
+@njit(**KERNEL)
+def break_necks(step, x, radius, pairs, necks, params, ledger):
+    """Break the necks whose strain exceeds their threshold; the pair becomes an ordinary contact pair."""
+    P = params.P
+    IP = params.IP
+    neck_ij, neck_hist, neck_alive, neck_strength = necks.ij, necks.hist, necks.alive, necks.strength
+    neck_break_step, neck_break_mode = necks.break_step, necks.break_mode
+    row_start, nbr, hist, pstate = pairs.row_start, pairs.nbr, pairs.hist, pairs.pstate
+    flags = IP[p.FLAGS]
+    by_psi = (flags & p.BREAK_PSI) != 0
+    by_strength = (flags & p.BREAK_STRENGTH) != 0
+    # The criteria compare factor * k xi^2: the true energy (factor 1/2) or the reference's measure (factor 1).
+    scale = 2.0 * P[p.BREAK_ENERGY_FACTOR]
+    n_broken = 0
+    for k in range(neck_ij.shape[0]):
+        if not neck_alive[k]:
+            continue
+        i = neck_ij[k, 0]
+        j = neck_ij[k, 1]
+        ext, true_n, true_t, true_r, true_o = neck_terms(k, x, radius, neck_ij, neck_hist, P)
+        e_n = scale * true_n if ext > 0.0 else 0.0
+        e_t = scale * true_t
+        e_r = scale * true_r
+        e_o = scale * true_o
+        mode = 0
+        if by_psi:
+            if e_n > P[p.PSI_N]:
+                mode = 1
+            elif e_t > P[p.PSI_T]:
+                mode = 2
+            elif e_r > P[p.PSI_R]:
+                mode = 3
+            elif e_o > P[p.PSI_O]:
+                mode = 4
+        if mode == 0 and by_strength and e_n + e_t + e_r + e_o >= neck_strength[k]:
+            mode = 5
+        if mode == 0:
+            continue
+        # The stored elastic energy of a broken neck is the fracture energy.
+        ledger[p.L_FRACTURE] += true_n + true_t + true_r + true_o
+        neck_alive[k] = 0
+        neck_break_step[k] = step
+        neck_break_mode[k] = mode
+        for m in range(3):
+            for c in range(3):
+                neck_hist[k, m, c] = 0.0
+        s = find_slot(row_start, nbr, i, j)
+        if s >= 0:
+            pstate[s] = pstate[s] & ~(BONDED | TOUCHING)
+            for m in range(3):
+                for c in range(3):
+                    hist[s, m, c] = 0.0
+        n_broken += 1
+    return n_broken

@@ -1,9 +1,14 @@
-"""Hamaker sphere-sphere van der Waals attraction, the gap clamped at h0 (model.md §7). Kernel:
-engine/kernels/pair.py (hamaker_force)."""
+"""Hamaker sphere-sphere van der Waals attraction, the gap clamped at h0 (model.md §7). Its kernels are here
+(hamaker_force, hamaker_energy); the pair pass of engine/forces.py (pair_rows), which it shares with contacts
+and the coating, calls them, and engine/energy.py books the potential."""
+
+import math
+
+from numba import njit
 
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.effects.values import value
-from sootdem_cli.engine.kernels.pair import hamaker_energy, hamaker_force
+from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.spec import GE0, GT0, make_table, real_key
 
 TABLE = "vdw"
@@ -37,3 +42,46 @@ def pair_force(d, ri, rj, P) -> float:
 
 def pair_energy(d, ri, rj, P) -> float:
     return hamaker_energy(d, ri, rj, P[p.VDW_A], P[p.VDW_H0], P[p.VDW_RC])
+
+
+@njit(**KERNEL, inline="always")
+def hamaker_force(d, ri, rj, A, h0):
+    """Magnitude of the attractive sphere-sphere Hamaker force at centre distance d (model.md §7.1).
+
+    The exact result for spheres of radii ri, rj, F = (32 A / 3) d ri^3 rj^3 / ((d^2 - (ri+rj)^2)^2
+    (d^2 - (ri-rj)^2)^2), written without the cancelling terms of the reference's sum; the surface
+    gap is clamped at h0 (saturation), so overlapping pairs feel the force at h0.
+    """
+    d_min = ri + rj + h0
+    if d < d_min:
+        d = d_min
+    d2 = d * d
+    sp = ri + rj
+    sm = ri - rj
+    a = d2 - sp * sp
+    b = d2 - sm * sm
+    r3 = ri * rj
+    r3 = r3 * r3 * r3
+    return (32.0 / 3.0) * A * d * r3 / (a * a * b * b)
+
+
+@njit(**KERNEL, inline="always")
+def hamaker_energy_raw(d, ri, rj, A):
+    two_p = 2.0 * ri * rj
+    d2 = d * d
+    sp = ri + rj
+    sm = ri - rj
+    a = d2 - sp * sp
+    b = d2 - sm * sm
+    # ln(a/b) = log1p((a - b)/b) keeps precision at large distances, where a ~ b.
+    return -(A / 6.0) * (two_p / a + two_p / b + math.log1p(-2.0 * two_p / b))
+
+
+@njit(**KERNEL)
+def hamaker_energy(d, ri, rj, A, h0, rc):
+    """Hamaker potential shifted to zero at the cutoff rc and continued linearly below the saturation gap."""
+    d_min = ri + rj + h0
+    shift = hamaker_energy_raw(rc, ri, rj, A) if rc > d_min else 0.0
+    if d >= d_min:
+        return hamaker_energy_raw(d, ri, rj, A) - shift
+    return hamaker_energy_raw(d_min, ri, rj, A) - hamaker_force(d_min, ri, rj, A, h0) * (d_min - d) - shift

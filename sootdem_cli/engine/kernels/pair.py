@@ -1,4 +1,6 @@
-"""Pair interactions between primaries: frictional contact, sintered neck, van der Waals, capillary coating.
+"""What the pair effects share: the unit normal, Newton's-third-law accumulation, the relative velocities and
+the frictional spring-dashpot of a contact or a sintered neck (spring_pair). The soft pair laws are their
+effects' own (engine/effects/vdw.py, coating.py).
 
 All formulas are written for radii r_i, r_j; with equal radii they reduce to the reference equations of
 model.md §3, §5.1, §7.1 and §9.1. Conventions: n = (x_i - x_j)/d points from j to i, the overlap is
@@ -37,76 +39,10 @@ def add_pair_force(f_out, i, j, fx, fy, fz):
 
 
 @njit(**KERNEL, inline="always")
-def hamaker_force(d, ri, rj, A, h0):
-    """Magnitude of the attractive sphere-sphere Hamaker force at centre distance d (model.md §7.1).
-
-    The exact result for spheres of radii ri, rj, F = (32 A / 3) d ri^3 rj^3 / ((d^2 - (ri+rj)^2)^2
-    (d^2 - (ri-rj)^2)^2), written without the cancelling terms of the reference's sum; the surface
-    gap is clamped at h0 (saturation), so overlapping pairs feel the force at h0.
-    """
-    d_min = ri + rj + h0
-    if d < d_min:
-        d = d_min
-    d2 = d * d
-    sp = ri + rj
-    sm = ri - rj
-    a = d2 - sp * sp
-    b = d2 - sm * sm
-    r3 = ri * rj
-    r3 = r3 * r3 * r3
-    return (32.0 / 3.0) * A * d * r3 / (a * a * b * b)
-
-
-@njit(**KERNEL, inline="always")
-def hamaker_energy_raw(d, ri, rj, A):
-    two_p = 2.0 * ri * rj
-    d2 = d * d
-    sp = ri + rj
-    sm = ri - rj
-    a = d2 - sp * sp
-    b = d2 - sm * sm
-    # ln(a/b) = log1p((a - b)/b) keeps precision at large distances, where a ~ b.
-    return -(A / 6.0) * (two_p / a + two_p / b + math.log1p(-2.0 * two_p / b))
-
-
-@njit(**KERNEL)
-def hamaker_energy(d, ri, rj, A, h0, rc):
-    """Hamaker potential shifted to zero at the cutoff rc and continued linearly below the saturation gap."""
-    d_min = ri + rj + h0
-    shift = hamaker_energy_raw(rc, ri, rj, A) if rc > d_min else 0.0
-    if d >= d_min:
-        return hamaker_energy_raw(d, ri, rj, A) - shift
-    return hamaker_energy_raw(d_min, ri, rj, A) - hamaker_force(d_min, ri, rj, A, h0) * (d_min - d) - shift
-
-
-@njit(**KERNEL, inline="always")
-def coating_force(d, fmax, dc, rate):
-    """Attractive capillary pair force of the coating: fmax (1 - tanh(rate (d - dc)))/2 (model.md §9.1).
-
-    Evaluated as fmax / (1 + exp(2 rate (d - dc))), the same function with one exp instead of a tanh
-    (cheaper, and exact in the tails: exp overflows to inf and the force to 0).
-    """
-    return fmax / (1.0 + math.exp(2.0 * rate * (d - dc)))
-
-
-@njit(**KERNEL, inline="always")
 def log_cosh(x):
     """ln cosh(x) without overflow for large |x|."""
     ax = abs(x)
     return ax + math.log1p(math.exp(-2.0 * ax)) - math.log(2.0)
-
-
-@njit(**KERNEL, inline="always")
-def _coating_antiderivative(u, fmax, dc, rate):
-    return 0.5 * fmax * (u - log_cosh(rate * (u - dc)) / rate)
-
-
-@njit(**KERNEL)
-def coating_energy(d, fmax, dc, rate, rc):
-    """Potential of the coating force, zero at the cutoff rc: U(d) = -int_d^rc F."""
-    if d >= rc:
-        return 0.0
-    return -(_coating_antiderivative(rc, fmax, dc, rate) - _coating_antiderivative(d, fmax, dc, rate))
 
 
 @njit(**KERNEL, inline="always")
