@@ -19,6 +19,10 @@ tests/test_effects.py checks that registry and engine agree and puts every effec
 
 from __future__ import annotations
 
+import warnings
+
+from numba.core.errors import NumbaExperimentalFeatureWarning
+
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.effects import anchor, applied_load, coating, contact, neck, substrate, tip, vdw, walls
 
@@ -43,6 +47,11 @@ N_COUNTERS = len(COUNTER_NAMES)
 FIELD_ENERGIES = tuple(effect.ENERGIES[0] for effect in FIELD_EFFECTS)
 # What the compiled dispatch reads (a tuple of constants and compiled functions, frozen at compile time):
 # per field effect its bit, its counter, its position among FIELD_ENERGIES, its force and energy kernels.
+# numba types compiled functions held in a tuple with its "first-class function" machinery and calls that
+# experimental on every compile; this use is covered by tests/test_effects.py and the parallel-path test, so
+# the warning would only alarm a user whose first run compiles the engine.
+warnings.filterwarnings("ignore", message="First-class function type feature is experimental",
+                        category=NumbaExperimentalFeatureWarning)
 FIELD_HOOKS = tuple((effect.BITS[0], len(p.COUNTER_NAMES) + k, k, effect.field_force, effect.field_energy)
                     for k, effect in enumerate(FIELD_EFFECTS))
 FIELD_BITS = sum(effect.BITS[0] for effect in FIELD_EFFECTS)  # distinct bits (one owner each): a sum is an or
