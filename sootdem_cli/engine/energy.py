@@ -9,19 +9,24 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import literal_unroll, njit
 
 from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.engine import params as p
+from sootdem_cli.engine.effects import FIELD_BITS, FIELD_ENERGIES, FIELD_HOOKS
+from sootdem_cli.engine.effects.coating import coating_antiderivative, coating_energy
+from sootdem_cli.engine.effects.neck import neck_terms
+from sootdem_cli.engine.effects.vdw import hamaker_energy
 from sootdem_cli.engine.kernels.facets import closest_point_body, closest_point_facet, surface_hamaker_energy
-from sootdem_cli.engine.kernels.pair import _coating_antiderivative, coating_energy, hamaker_energy
-from sootdem_cli.engine.kernels.shear import mode_energy, spring_energy
+from sootdem_cli.engine.kernels.shear import spring_energy
 from sootdem_cli.engine.neighbors import BONDED
 
+# The built-in effects' stored energies, then those of the registry's field effects.
 STORED_NAMES = ("kinetic_translational", "kinetic_rotational", "contact_elastic", "neck_elastic",
                 "vdw_potential", "coating_potential", "substrate_elastic", "substrate_vdw_potential",
-                "tip_elastic", "tip_vdw_potential", "substrate_coating_potential")
+                "tip_elastic", "tip_vdw_potential", "substrate_coating_potential") + FIELD_ENERGIES
 (E_KT, E_KR, E_CONTACT, E_NECK, E_VDW, E_COAT, E_SUB, E_SUB_VDW, E_TIP, E_TIP_VDW, E_SUB_COAT) = range(11)
+E_FIELD = 11
 
 
 @njit(**KERNEL)
@@ -48,19 +53,8 @@ def _body_energy(x, radius, tris, oz, hist, P, base, A, h0, use_vdw, fmax, dc, r
             if use_coat:
                 # The substrate's coating force has no cutoff: its potential is taken to vanish far away.
                 far = 0.5 * fmax * (dc + math.log(2.0) / rate)
-                coat += -(far - _coating_antiderivative(dist, fmax, dc, rate))
+                coat += -(far - coating_antiderivative(dist, fmax, dc, rate))
     return elastic, vdw, coat
-
-
-@njit(**KERNEL, inline="always")
-def neck_terms(k, x, radius, neck_ij, neck_hist, P):
-    """Neck k's extension (gap, > 0 in tension) and the elastic energies 1/2 k xi^2 of its four springs."""
-    i = neck_ij[k, 0]
-    j = neck_ij[k, 1]
-    ext = math.sqrt((x[i, 0] - x[j, 0]) ** 2 + (x[i, 1] - x[j, 1]) ** 2 + (x[i, 2] - x[j, 2]) ** 2) - radius[i] \
-        - radius[j]
-    return (ext, 0.5 * P[p.BOND + p.K_N] * ext * ext, mode_energy(neck_hist, k, 0, P[p.BOND + p.K_T]),
-            mode_energy(neck_hist, k, 1, P[p.BOND + p.K_R]), mode_energy(neck_hist, k, 2, P[p.BOND + p.K_O]))
 
 
 @njit(**KERNEL)
@@ -112,23 +106,9 @@ def stored_energies(particles, pairs, necks, bodies, params):
                                P[p.TIP_H0], (flags & p.TIP_VDW) != 0, 0.0, 0.0, 1.0, False, flags)
         out[E_TIP] = e
         out[E_TIP_VDW] = u
+    if (flags & FIELD_BITS) != 0:
+        for hook in literal_unroll(FIELD_HOOKS):
+            if flags & hook[0]:
+                out[E_FIELD + hook[2]] = hook[4](x, radius, P)
     return out
 
-
-@njit(**KERNEL)
-def neck_energies(particles, necks, params):
-    """Per-neck elastic energies (K, 5): tensile normal, compressive normal, tangential, rolling, torsional.
-
-    True elastic energies 1/2 k xi^2 (the reference's dumps omit the 1/2, quirk 4). The normal spring is
-    split by sign so that compression is reported instead of dropped (quirk 15).
-    """
-    x, radius, P = particles.x, particles.radius, params.P
-    neck_ij, neck_hist, neck_alive = necks.ij, necks.hist, necks.alive
-    K = neck_ij.shape[0]
-    out = np.zeros((K, 5))
-    for k in range(K):
-        if not neck_alive[k]:
-            continue
-        ext, e_n, out[k, 2], out[k, 3], out[k, 4] = neck_terms(k, x, radius, neck_ij, neck_hist, P)
-        out[k, 0 if ext > 0.0 else 1] = e_n
-    return out
