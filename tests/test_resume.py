@@ -75,11 +75,43 @@ def _datasets(path):
     return out
 
 
+AFM_DECK = """
+mode = "afm"
+[run]
+dt = 5e-14
+t_tot = 2e-10
+n_dumps = 8
+r_verlet = 42e-9
+[aggregate]
+path = "{agg}"
+[contact]
+[neck]
+[vdw]
+[substrate]
+[tip]
+t_reversal = 1e-10
+n_force_pts = 400
+[afm]
+target = 2
+"""
+
+
+def chain_on_substrate(tmp_path):
+    """A row of six primaries resting 0.5 nm above the substrate."""
+    x = [[2 * R * (i - 2.5), 0.0, R + 0.5e-9] for i in range(6)]
+    path = tmp_path / "agg_on_substrate.h5"
+    write_aggregate(path, Aggregate(positions=np.array(x), radii=np.full(len(x), R)), type="h5")
+    return path
+
+
 @pytest.mark.physics
-def test_interrupted_then_resumed_equals_uninterrupted(tmp_path, monkeypatch):
-    agg = chain_with_branch(tmp_path)
+@pytest.mark.parametrize("case", ["restructure", "afm"])
+def test_interrupted_then_resumed_equals_uninterrupted(tmp_path, monkeypatch, case):
+    """... and for the AFM mode its finely sampled force curve too (observables written with the frames,
+    the force-curve file, the sawtooth summary)."""
+    agg = chain_with_branch(tmp_path) if case == "restructure" else chain_on_substrate(tmp_path)
     deck_path = tmp_path / "deck.toml"
-    deck_path.write_text(DECK.format(agg=agg))
+    deck_path.write_text((DECK if case == "restructure" else AFM_DECK).format(agg=agg))
     whole = tmp_path / "whole"
     run_deck(load_deck(deck_path), whole, quiet=True)
 
@@ -127,8 +159,15 @@ def test_interrupted_then_resumed_equals_uninterrupted(tmp_path, monkeypatch):
             np.testing.assert_array_equal(sa[key], sb[key], err_msg=key)
     final = json.loads((part / "summary.json").read_text())
     assert final["status"] == "completed"
-    assert final["results"]["morphology_final"] == json.loads((whole / "summary.json").read_text())["results"][
-        "morphology_final"]
+    expected = json.loads((whole / "summary.json").read_text())["results"]
+    assert final["results"]["morphology_final"] == expected["morphology_final"]
+    if case == "afm":
+        assert any("tip_force_curve" in name for name in a)
+        csvs = sorted(f.name for f in whole.glob("*.csv"))
+        assert csvs and csvs == sorted(f.name for f in part.glob("*.csv"))
+        for name in csvs:
+            assert (whole / name).read_text() == (part / name).read_text(), name
+        assert final["results"] == expected
 
 
 def test_resume_without_checkpoint_is_a_clear_error(tmp_path):
