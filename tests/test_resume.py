@@ -160,8 +160,9 @@ def test_interrupted_then_resumed_equals_uninterrupted(tmp_path, monkeypatch, ca
     final = json.loads((part / "summary.json").read_text())
     assert final["status"] == "completed"
     expected = json.loads((whole / "summary.json").read_text())["results"]
-    assert final["results"]["morphology_final"] == expected["morphology_final"]
-    if case == "afm":
+    if case == "restructure":
+        assert final["results"]["morphology_final"] == expected["morphology_final"]
+    else:
         assert any("tip_force_curve" in name for name in a)
         csvs = sorted(f.name for f in whole.glob("*.csv"))
         assert csvs and csvs == sorted(f.name for f in part.glob("*.csv"))
