@@ -195,6 +195,51 @@ def test_sampled_hull_within_stated_error_of_exact(seed):
     assert 0.0 <= sampled / exact - 1.0 < 1e-3
 
 
+def _all_points_at_once(x, r, samples):
+    """The sampled hull the way it was built before it was streamed: every sphere's samples in one qhull."""
+    from scipy.spatial import ConvexHull
+
+    pts = (x[:, None, :] + r[:, None, None] * samples[None, :, :]).reshape(-1, x.shape[1])
+    return ConvexHull(pts).volume
+
+
+def test_streamed_sampled_hull_equals_all_at_once(monkeypatch):
+    # Polydisperse random walk: the candidate filter drops interior spheres and, with blocks of 3 spheres,
+    # the hull is built in many blocks; neither may change it beyond rounding.
+    x = random_walk_aggregate(120, 3)
+    r = R * (0.7 + 0.6 * np.random.default_rng(3).random(len(x)))
+    q, _ = m._principal_coordinates(x, r.max())
+    u = m._corrected_sphere_samples(256)
+    expected = _all_points_at_once(q, r, u)
+    one_block = m.convex_hull_volume(x, r, method="sampled", n_points=256)
+    monkeypatch.setattr(m, "HULL_CHUNK_POINTS", 3 * 256)
+    streamed = m.convex_hull_volume(x, r, method="sampled", n_points=256)
+    assert one_block == pytest.approx(expected, rel=1e-13)
+    assert streamed == pytest.approx(expected, rel=1e-13)
+    keep = m._hull_candidates(q, r, 3, u)
+    assert 0 < keep.sum() < len(x)  # the filter is exercised
+
+
+def test_streamed_sampled_hull_area_equals_all_at_once(monkeypatch):
+    x = random_walk_aggregate(120, 4)
+    r = R * (0.7 + 0.6 * np.random.default_rng(4).random(len(x)))
+    c = x[:, [0, 2]] - x[:, [0, 2]].mean(axis=0)
+    expected = _all_points_at_once(c, r, m._corrected_circle_samples(512))
+    monkeypatch.setattr(m, "HULL_CHUNK_POINTS", 2 * 512)
+    assert m.projected_hull_area(x, r, "xz") == pytest.approx(expected, rel=1e-13)
+
+
+def test_candidate_depth_is_blocked(monkeypatch):
+    # The (points x facets) distances are computed in row blocks; one row per block gives the same depths.
+    x = random_walk_aggregate(80, 5)
+    from scipy.spatial import ConvexHull
+
+    hull = ConvexHull(x)
+    whole = -(x @ hull.equations[:, :3].T + hull.equations[:, 3]).max(axis=1)
+    monkeypatch.setattr(m, "_DEPTH_BLOCK", 1)
+    np.testing.assert_allclose(m._depth_inside_hull(x, hull), whole, rtol=0, atol=1e-12 * R)
+
+
 # ---------------------------------------------------------------------------------- 2-D
 def test_convexity_2d_single_disc_is_one():
     c = m.convexity_2d_all(np.zeros((1, 3)), R)

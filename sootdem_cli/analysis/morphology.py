@@ -16,6 +16,11 @@ Accuracy summary (checked by ``tests/test_morphology.py``):
   aggregates, otherwise area-corrected polygon sampling that overestimates the hull area by 0 to 1.3e-5
   relative at the default ``n_boundary=512`` (the worst case is a straight chain).
 * ``aggregate_volume``: exact when no point lies inside three or more spheres.
+
+Memory: everything here is O(N) with a small constant (it runs at every dump of a restructuring run).
+The sampled hulls drop the spheres and discs that cannot reach the hull (exactly, see
+``_hull_candidates``) and hand qhull the rest ``HULL_CHUNK_POINTS`` points at a time, keeping only the hull
+vertices between blocks; the result is the all-at-once hull to rounding (1e-15 relative, tested).
 """
 
 from __future__ import annotations
@@ -333,23 +338,83 @@ def _corrected_sphere_samples(n: int) -> np.ndarray:
     return u * (_FOUR_THIRDS_PI / ConvexHull(u).volume) ** (1.0 / 3.0)
 
 
+#: Points handed to qhull at once when a hull of sampled spheres or discs is built: 2^16 points is 1.5 MB of
+#: coordinates (and some tens of MB inside qhull) whatever the size of the aggregate.
+HULL_CHUNK_POINTS = 1 << 16
+#: Elements of one block of the (primaries x facets) signed-distance matrix of the centres' hull (8 MB).
+_DEPTH_BLOCK = 1 << 20
+
+
+def _depth_inside_hull(q: np.ndarray, hull: ConvexHull) -> np.ndarray:
+    """Distance of each point of ``q`` inside the hull (negative outside), in row blocks: the whole
+    (points x facets) matrix would be N x F doubles, 1.2 GB for 1.5e5 primaries and 1000 facets."""
+    normals, offsets = hull.equations[:, :-1], hull.equations[:, -1]
+    depth = np.empty(q.shape[0])
+    rows = max(1, _DEPTH_BLOCK // max(1, len(offsets)))
+    for start in range(0, q.shape[0], rows):
+        block = q[start:start + rows]
+        depth[start:start + rows] = -(block @ normals.T + offsets).max(axis=1)
+    return depth
+
+
+def _hull_candidates(q: np.ndarray, r: np.ndarray, rank: int, samples: np.ndarray) -> np.ndarray:
+    """Which spheres (discs) can put a sample point on the hull of all the sampled spheres.
+
+    A sphere inside the hull of the others adds nothing. Every sample of sphere i lies at r_i |u| from its
+    centre, and the sampled polytope of a sphere contains the ball of radius r inr(u) (inr: the inradius of
+    the unit samples' hull). The spheres at the vertices of the centres' hull H are kept, so the hull of the
+    kept samples contains H + min(r) inr(u) B; sphere i's samples are inside it when its centre lies at
+    depth >= r_i |u| - min(r) inr(u) inside H. Dropping those spheres leaves the hull unchanged (to qhull's
+    rounding), it only spares qhull their points.
+    """
+    keep = np.ones(q.shape[0], dtype=bool)
+    dim = q.shape[1]
+    if rank < dim or q.shape[0] <= dim:
+        return keep
+    try:
+        hull = ConvexHull(q[:, :dim])
+    except QhullError:
+        return keep
+    reach, inradius = _sample_reach(samples.tobytes(), samples.shape)
+    depth = _depth_inside_hull(q, hull)
+    keep = depth < r * reach - r.min() * inradius + 1e-12 * r.max()
+    keep[hull.vertices] = True
+    return keep
+
+
+@lru_cache(maxsize=8)
+def _sample_reach(data: bytes, shape: tuple) -> tuple[float, float]:
+    """(largest |u|, inradius of the hull of u) of the unit samples u."""
+    u = np.frombuffer(data).reshape(shape)
+    return float(np.linalg.norm(u, axis=1).max()), float(-ConvexHull(u).equations[:, -1].max())
+
+
+def _sampled_hull(centres: np.ndarray, radii: np.ndarray, samples: np.ndarray) -> ConvexHull:
+    """Convex hull of the points centres_i + radii_i samples_k, built HULL_CHUNK_POINTS points at a time.
+
+    The hull of a union is the hull of the union of the parts' hull vertices, so each block of spheres is
+    hulled together with the vertices kept so far and only the new vertices are kept: memory stays that of
+    one block plus the hull (whose vertices are about one sphere's samples plus a few per sphere on the
+    hull), instead of every sphere's samples at once. One block gives exactly the all-at-once hull.
+    """
+    per = max(1, HULL_CHUNK_POINTS // len(samples))
+    kept = np.empty((0, centres.shape[1]))
+    hull = None
+    for start in range(0, centres.shape[0], per):
+        c, rad = centres[start:start + per], radii[start:start + per]
+        pts = (c[:, None, :] + rad[:, None, None] * samples[None, :, :]).reshape(-1, centres.shape[1])
+        if len(kept):
+            pts = np.concatenate((kept, pts))
+        hull = ConvexHull(pts)
+        kept = pts[hull.vertices]
+    return hull
+
+
 def _sampled_hull_volume(x: np.ndarray, r: np.ndarray, n_points: int) -> float:
-    keep = np.ones(x.shape[0], dtype=bool)
     q, rank = _principal_coordinates(x, r.max())
-    if rank == 3:
-        # A sphere inside the hull of the others adds nothing. The kept spheres contain balls of radius
-        # min(r) at every vertex of the centres' hull H, so their hull contains H + min(r) B; a sphere
-        # whose centre lies at depth >= r_i - min(r) inside H is therefore inside it too.
-        try:
-            hull = ConvexHull(q)
-            depth = -(q @ hull.equations[:, :3].T + hull.equations[:, 3]).max(axis=1)
-            keep = depth < (r - r.min()) * (1.0 + 1e-12) + 1e-12 * r.max()
-            keep[hull.vertices] = True
-        except QhullError:
-            pass
     u = _corrected_sphere_samples(int(n_points))
-    pts = (q[keep, None, :] + r[keep, None, None] * u[None, :, :]).reshape(-1, 3)
-    return float(ConvexHull(pts).volume)
+    keep = _hull_candidates(q, r, rank, u)
+    return float(_sampled_hull(q[keep], r[keep], u).volume)
 
 
 def convex_hull_volume(x, r, *, method: str = "auto", n_points: int = 2048) -> float:
@@ -510,9 +575,10 @@ def projected_hull_area(x, r, plane: str = "xy", *, n_boundary: int = 512) -> fl
     if _is_monodisperse(r):
         return float(_steiner_hull_area(c, float(r.mean())))
     u = _corrected_circle_samples(int(n_boundary))
-    c = c - c.mean(axis=0)
-    pts = (c[:, None, :] + r[:, None, None] * u[None, :, :]).reshape(-1, 2)
-    return float(ConvexHull(pts).volume)
+    # Centred but not rotated: the samples' orientation relative to the aggregate is part of the result.
+    q = c - c.mean(axis=0)
+    keep = _hull_candidates(q, r, _principal_coordinates(c, r.max())[1], u)
+    return float(_sampled_hull(q[keep], r[keep], u).volume)
 
 
 def convexity_2d(x, r, plane: str = "xy", *, n_boundary: int = 512) -> float:

@@ -1,0 +1,125 @@
+"""Peak memory of the whole `sootdem run` process, mode by mode, per primary.
+
+    python benchmarks/memory.py                    # 10^5 primaries (about 15 minutes on 2 shared cores)
+    python benchmarks/memory.py --n 150000 --keep /tmp/mem   # keep the folders (and reuse the aggregate)
+
+Every mode runs as a fresh `sootdem run` process on one generated aggregate: the tunable generator makes it
+(that run is the generate mode's measurement, and its state_final.h5 the input of the others), the neck
+mode bonds it, deposit, deform, AFM and restructure run a few steps with two dumps each (so the
+restructuring run does its dump-time morphology twice: clusters, coordination, Rg, 3-D and 2-D
+convexity), and the DEM generator (coagulation in a box) takes a few steps on as many primaries. The
+radii are log-normal (sigma_g = 1.2) unless --sigma-g 1: equal radii take the exact (Steiner) hull, unequal
+ones the sampled hull, which is what used to hold every sphere's surface samples at once.
+
+The peak resident set of each process is read with getrusage(RUSAGE_CHILDREN) in a wrapper process of its
+own (the maximum over that wrapper's only child). The same pipeline on a 150-primary aggregate gives the
+fixed part (interpreter, numpy, numba and LLVM, scipy, h5py: about 0.2-0.3 GB whatever N); printed are the
+peak, the peak per primary, and the marginal bytes per primary (peak - peak at 150) / (N - 150). Target of
+issue 18: the whole process of every mode under 2 KB per primary at its peak. Numbers are printed, not
+asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+TARGET = 2048.0
+STEPS = 20
+WRAPPER = ("import resource, subprocess, sys; p = subprocess.run(sys.argv[1:], capture_output=True, text=True); "
+           "print(p.returncode, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024); "
+           "sys.stderr.write(p.stderr[-1500:])")
+
+
+def peak(deck: Path, out: Path, sets: list[str]) -> tuple[int, int, float]:
+    """(exit status, peak RSS in bytes, wall s) of `sootdem run DECK -o OUT --set ...`."""
+    cmd = [sys.executable, "-m", "sootdem_cli", "run", str(deck), "-o", str(out), "--quiet", "--overwrite"]
+    for s in sets:
+        cmd += ["--set", s]
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-c", WRAPPER, *cmd], capture_output=True, text=True, cwd=deck.parent)
+    wall = time.perf_counter() - t0
+    rc, rss = (int(v) for v in proc.stdout.split()[:2])
+    if rc != 0:
+        print(f"    ({deck.name} exited with {rc}: {(proc.stderr.strip().splitlines() or ['?'])[-1]})", flush=True)
+    return rc, rss, wall
+
+
+def pipeline(base: Path, n: int, sigma_g: float, dem: bool) -> dict[str, tuple[int, int, float]]:
+    """Every mode on an n-primary aggregate in BASE; returns mode -> (status, peak bytes, wall s)."""
+    base.mkdir(parents=True, exist_ok=True)
+    inputs = base / "inputs"
+    if not inputs.exists():
+        shutil.copytree(ROOT / "inputs", inputs, ignore=shutil.ignore_patterns("studies"))
+    # Small primaries of the log-normal radii need a shorter step than the examples' 5e-14 s.
+    few = lambda dt: [f"run.dt={dt!r}", f"run.t_tot={STEPS * dt!r}", "run.n_dumps=2"]  # noqa: E731
+    res = {}
+    gen = inputs / "generate_tunable_example.toml"
+    agg = base / "generate_tunable" / "state_final.h5"
+    sets = [f"generate.n_part={n}", f"generate.sigma_g={sigma_g}"]
+    if agg.exists() and json.loads((agg.parent / "summary.json").read_text()).get("n_particles") == n:
+        print(f"    generate (tunable): reusing {agg}", flush=True)
+    else:
+        res["generate (tunable)"] = peak(gen, base / "generate_tunable", sets)
+    path = [f'aggregate.path="{agg}"', "aggregate.type=h5"]
+    res["neck"] = peak(inputs / "neck_example.toml", base / "neck", path)
+    necked = [f'aggregate.path="{base / "neck" / "state_final.h5"}"', "aggregate.type=h5"]
+    # A substrate large enough for the aggregate: the examples' 0.7 um square holds 150 primaries.
+    side = f"substrate.size={max(7e-7, 4.0 * 14e-9 * n ** 0.6)!r}"
+    res["deposit"] = peak(inputs / "deposit_example.toml", base / "deposit", [*path, side, *few(2.5e-14)])
+    deposited = [f'aggregate.path="{base / "deposit" / "state_final.h5"}"', "aggregate.type=h5"]
+    res["deform"] = peak(inputs / "deform_example.toml", base / "deform",
+                         [*necked, "deform.relax_time=0.0", *few(2.5e-14)])
+    res["afm"] = peak(inputs / "afm_example.toml", base / "afm", [*deposited, side, *few(2.5e-14)])
+    res["restructure"] = peak(inputs / "restructure_example.toml", base / "restructure", [*path, *few(2.5e-14)])
+    if dem:
+        box = 2.5e-7 * (n / 40.0) ** (1.0 / 3.0)
+        res["generate (dem)"] = peak(inputs / "generate_example.toml", base / "generate_dem",
+                                     [f"generate.n_part={n}", f"generate.box_size={box!r}", *few(3e-13)])
+    return res
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n", type=int, default=100_000, help="primaries")
+    ap.add_argument("--sigma-g", type=float, default=1.2, help="geometric standard deviation of the radii")
+    ap.add_argument("--keep", type=Path, help="work in this folder and keep it (the aggregate is reused)")
+    ap.add_argument("--no-dem", action="store_true", help="skip the DEM generator")
+    args = ap.parse_args()
+    print(f"machine: {os.cpu_count()} cores, {time.strftime('%Y-%m-%d %H:%M')}, load {os.getloadavg()[0]:.2f}; "
+          f"N = {args.n}, sigma_g = {args.sigma_g}, {STEPS} steps and 2 dumps per dynamic mode")
+    print(f"  target: every mode's whole process under {TARGET:.0f} B per primary at its peak")
+    tmp = None
+    if args.keep is None:
+        tmp = tempfile.TemporaryDirectory(prefix="sootdem_bench_memory_")
+        work = Path(tmp.name)
+    else:
+        work = args.keep
+    try:
+        # The first pass fills numba's cache (a compiling process peaks far higher), the second is measured.
+        pipeline(work / "n150", 150, args.sigma_g, not args.no_dem)
+        small = pipeline(work / "n150", 150, args.sigma_g, not args.no_dem)
+        big = pipeline(work / f"n{args.n}", args.n, args.sigma_g, not args.no_dem)
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+    for mode, (rc, rss, wall) in big.items():
+        fixed = small.get(mode, (0, 0, 0.0))[1]
+        per = rss / args.n
+        marginal = (rss - fixed) / (args.n - 150) if fixed else float("nan")
+        verdict = "met" if per < TARGET else "not met"
+        status = "" if rc == 0 else f" (exit {rc})"
+        print(f"  {mode:<19} peak {rss / 2**20:7.0f} MiB = {per:6.0f} B/primary ({verdict}); at 150 primaries "
+              f"{fixed / 2**20:5.0f} MiB; marginal {marginal:6.0f} B/primary; {wall:5.1f} s{status}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
