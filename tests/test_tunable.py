@@ -136,3 +136,18 @@ def test_impossible_target_fails_clearly():
     with pytest.raises(RunError) as e:
         tunable_aggregate(64, 2.9, 3.0, R, rng=0, max_attempts=4, max_restarts=0)
     assert "df = 2.9" in str(e.value) and "k0 = 3.0" in str(e.value)
+
+
+def test_pair_blocks_do_not_change_the_aggregate(monkeypatch):
+    # The joins scan their (A x B) monomer pairs in row blocks, so that memory stays O(N); the block size
+    # must not change which pair is drawn or where: tiny blocks give the same aggregate bit for bit,
+    # relaxed and clamped joins (polydisperse) included.
+    from sootdem_cli.scene import tunable
+
+    args = (300, 1.78, 1.3, 14e-9)
+    x0, r0, info0 = tunable.tunable_aggregate(*args, sigma_g=1.25, rng=np.random.default_rng(1))
+    monkeypatch.setattr(tunable, "_PAIR_BLOCK", 7)
+    x1, r1, info1 = tunable.tunable_aggregate(*args, sigma_g=1.25, rng=np.random.default_rng(1))
+    assert info0["n_gamma_relaxed"] > 0 and info0["n_gamma_clamped"] > 0
+    np.testing.assert_array_equal(x0, x1)
+    np.testing.assert_array_equal(r0, r1)

@@ -249,33 +249,72 @@ def _overlap_free(a_pos, a_rad, tree_a, p, b_rad, tol) -> np.ndarray:
     return ~bad_pt.reshape(m, nb).any(axis=1)
 
 
-def _nearest_feasible_gamma(gamma, d1, d2, s) -> float:
+# Elements of one block of a (monomers of A x monomers of B) pair matrix: the joins look at every pair, and
+# the last join of 10^5 primaries has 2.5e9 of them (20 GB a matrix); in row blocks it needs 8 MB.
+_PAIR_BLOCK = 1 << 20
+
+
+def _row_blocks(na: int, nb: int):
+    rows = max(1, _PAIR_BLOCK // max(1, nb))
+    for start in range(0, na, rows):
+        yield start, min(na, start + rows)
+
+
+def _nearest_feasible_gamma(gamma, d1, d2, ra, rb) -> float:
     # Gamma is realisable by pair (i, j) iff max(|d1-s| - d2, d2 - (d1+s), 0) <= Gamma <= d1 + s + d2
-    lo1 = np.abs(d1[:, None] - s)
-    hi1 = d1[:, None] + s
-    g_lo = np.maximum(np.maximum(lo1 - d2[None, :], d2[None, :] - hi1), 0.0)
-    g_hi = hi1 + d2[None, :]
-    clipped = np.clip(gamma, g_lo, g_hi)
-    return float(clipped.flat[np.argmin(np.abs(clipped - gamma))])
+    best, best_err = None, np.inf
+    for a, b in _row_blocks(len(d1), len(d2)):
+        s = ra[a:b, None] + rb[None, :]
+        lo1 = np.abs(d1[a:b, None] - s)
+        hi1 = d1[a:b, None] + s
+        g_lo = np.maximum(np.maximum(lo1 - d2[None, :], d2[None, :] - hi1), 0.0)
+        g_hi = hi1 + d2[None, :]
+        clipped = np.clip(gamma, g_lo, g_hi)
+        k = int(np.argmin(np.abs(clipped - gamma)))
+        err = abs(clipped.flat[k] - gamma)
+        if err < best_err:  # strict: the first of equal candidates in row-major order, as one argmin
+            best, best_err = float(clipped.flat[k]), err
+    return best
 
 
-def _candidates(gamma, d1, d2, s):
+def _pair_bounds(gamma, d1, d2, ra, rb):
+    """The admissible range [lo, hi] of |x_j| for the pairs (i, j) of rows d1 (any block) and all of d2,
+    and which pairs have one."""
+    s = ra[:, None] + rb[None, :]
     lo = np.maximum(np.abs(d1[:, None] - s), np.abs(gamma - d2[None, :]))
     hi = np.minimum(d1[:, None] + s, gamma + d2[None, :])
     # a hair of slack so that a Gamma clamped onto an interval end keeps its own pair
-    cand = np.flatnonzero(lo <= hi + 1e-12 * (1.0 + gamma))
-    return lo, np.maximum(hi, lo), cand
+    return lo, np.maximum(hi, lo), lo <= hi + 1e-12 * (1.0 + gamma), s
 
 
-def _try_place(ca, cb, d1, d2, s, gamma, lo, hi, cand, tree_a, rng, tol):
+class _Candidates:
+    """The candidate pairs of a join, counted per monomer of A instead of listed: ``size`` of them, the
+    k-th in row-major (i, j) order found by recomputing row i alone."""
+
+    def __init__(self, gamma, d1, d2, ra, rb):
+        self.gamma, self.d1, self.d2, self.ra, self.rb = gamma, d1, d2, ra, rb
+        counts = np.empty(len(d1), dtype=np.int64)
+        for a, b in _row_blocks(len(d1), len(d2)):
+            counts[a:b] = _pair_bounds(gamma, d1[a:b], d2, ra[a:b], rb)[2].sum(axis=1)
+        self.end = np.cumsum(counts)
+        self.size = int(self.end[-1]) if len(self.end) else 0
+
+    def pair(self, k: int):
+        """(i, j, s_ij, lo_ij, hi_ij) of the k-th candidate."""
+        i = int(np.searchsorted(self.end, k, side="right"))
+        start = int(self.end[i - 1]) if i else 0
+        lo, hi, ok, s = _pair_bounds(self.gamma, self.d1[i:i + 1], self.d2, self.ra[i:i + 1], self.rb)
+        j = int(np.flatnonzero(ok[0])[k - start])
+        return i, j, float(s[0, j]), float(lo[0, j]), float(hi[0, j])
+
+
+def _try_place(ca, cb, d1, d2, gamma, cand, tree_a, rng, tol):
     """One candidate pair, _N_VARIANTS random placements; returns (positions of B, i, j) or None."""
     nv = _N_VARIANTS
-    flat = int(cand[rng.integers(cand.size)])
-    i, j = divmod(flat, cb.n)
-    sij = float(s[i, j])
+    i, j, sij, lo_ij, hi_ij = cand.pair(int(rng.integers(cand.size)))
 
     # x_j: at sij from x_i and at distance D from A's centre
-    dist = float(lo[i, j]) + (float(hi[i, j]) - float(lo[i, j])) * rng.uniform(size=nv) ** _D_POWER
+    dist = lo_ij + (hi_ij - lo_ij) * rng.uniform(size=nv) ** _D_POWER
     xi = ca.pos[i]
     if d1[i] > 1e-12:
         u = xi / d1[i]
@@ -356,18 +395,19 @@ def _join(ca: _Cluster, cb: _Cluster, law: tuple[float, float], spheres: bool, r
 
     d1 = np.linalg.norm(ca.pos, axis=1)
     d2 = np.linalg.norm(cb.pos, axis=1)
-    s = ca.rad[:, None] + cb.rad[None, :]
+    ra, rb = ca.rad, cb.rad
     how = 0
-    lo, hi, cand = _candidates(gamma, d1, d2, s)
+    cand = _Candidates(gamma, d1, d2, ra, rb)
     if cand.size == 0:
-        gamma = _nearest_feasible_gamma(gamma, d1, d2, s)
+        gamma = _nearest_feasible_gamma(gamma, d1, d2, ra, rb)
         how = 1
-        lo, hi, cand = _candidates(gamma, d1, d2, s)
+        cand = _Candidates(gamma, d1, d2, ra, rb)
 
     # the schedule of Gammas: the target first; a relaxed join then walks out to full extension
     schedule = [(gamma, max_attempts)]
     if relax:
-        g_max = float((d1[:, None] + s + d2[None, :]).max())
+        g_max = max(float((d1[a:b, None] + (ra[a:b, None] + rb[None, :]) + d2[None, :]).max())
+                    for a, b in _row_blocks(len(d1), len(d2)))
         if g_max > gamma:
             # small clusters that fail a few tries at the target rarely succeed later: move on early
             first = max(1, max_attempts // _RELAX_FIRST)
@@ -378,11 +418,11 @@ def _join(ca: _Cluster, cb: _Cluster, law: tuple[float, float], spheres: bool, r
     fails = 0
     for k, (g, tries) in enumerate(schedule):
         if k:
-            lo, hi, cand = _candidates(g, d1, d2, s)
+            cand = _Candidates(g, d1, d2, ra, rb)
             if cand.size == 0:
                 continue
         for _ in range(tries):
-            hit = _try_place(ca, cb, d1, d2, s, g, lo, hi, cand, tree_a, rng, tol)
+            hit = _try_place(ca, cb, d1, d2, g, cand, tree_a, rng, tol)
             if hit is None:
                 fails += 1
                 continue
