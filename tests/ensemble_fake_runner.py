@@ -61,3 +61,23 @@ def run(deck, outdir, quiet=False, argv=None):
     with open(outdir / "summary.json", "w", encoding="utf-8") as fh:
         json.dump(summary, fh, indent=1)
     return summary
+
+
+
+def thread_runner(deck, outdir, quiet=False, argv=None):
+    """A run that reports what its worker's libraries were told about threads (the oversubscription test)."""
+    from sootdem_cli.ensemble.worker_env import THREAD_VARIABLES
+
+    report = {name: os.environ.get(name) for name in THREAD_VARIABLES}
+    try:
+        from threadpoolctl import threadpool_info
+    except ImportError:
+        report["blas_threads"] = None
+    else:
+        report["blas_threads"] = sorted({i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"})
+    import numba
+
+    report["numba_threads"] = numba.config.NUMBA_NUM_THREADS
+    summary = {"status": "completed", "threads_report": report}
+    (Path(outdir) / "summary.json").write_text(json.dumps(summary), encoding="utf-8")
+    return summary

@@ -64,6 +64,34 @@ def values(runs, key):
     return [r.values[key] for r in runs]
 
 
+# --- threads of the local pool's workers -------------------------------------------------------------
+
+def test_worker_threads_share_the_cores():
+    from sootdem_cli.ensemble.worker_env import worker_threads
+
+    assert [worker_threads(2, j) for j in (1, 2, 3, 8)] == [2, 1, 1, 1]
+    assert worker_threads(16, 3) == 5 and worker_threads(1, 1) == 1
+
+
+def test_pool_workers_get_one_thread_each_when_jobs_fill_the_cores(project, monkeypatch):
+    # jobs >= cores: every library that starts threads of its own (numba, OpenMP, OpenBLAS) gets one
+    # thread per worker, set before the worker loads numpy (OpenBLAS sizes its pool then).
+    from sootdem_cli.ensemble.executors import default_jobs
+    from sootdem_cli.ensemble.worker_env import THREAD_VARIABLES
+
+    for name in THREAD_VARIABLES:
+        monkeypatch.delenv(name, raising=False)
+    sweep = prepare(load_sweep(write_sweep(project, "[sweep]\nn_seeds = 2\n")), project / "out")
+    runner = f"{Path(__file__).with_name('ensemble_fake_runner.py')}:thread_runner"
+    outcome = run_sweep(sweep, jobs=max(2, default_jobs()), runner=runner, quiet=True)
+    assert outcome.count("ok") == 2
+    for run in sweep.runs:
+        report = json.loads((run.outdir / "summary.json").read_text())["threads_report"]
+        assert report["numba_threads"] == 1
+        assert all(report[name] == "1" for name in THREAD_VARIABLES)
+        assert report["blas_threads"] in (None, [1])
+
+
 # --- expansion ------------------------------------------------------------------------------------------
 
 def test_grid_expansion_seeds_fastest(project):

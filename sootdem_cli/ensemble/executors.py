@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, TextIO
 
+from sootdem_cli.ensemble.worker_env import init_worker, worker_threads
 from sootdem_cli.errors import DeckError
 from sootdem_cli.io.run_folder import SWEEP_MARKER, RunFolder, run_files_consistent
 
@@ -313,12 +314,6 @@ def run_sweep(sweep, *, jobs: int | None = None, scheduler: str | None = None,
     return SweepResult(outcome, name, time.perf_counter() - t0)
 
 
-def _init_worker(threads: int | None) -> None:
-    # N processes each using every core would oversubscribe the machine; numba reads this at import.
-    if threads and "NUMBA_NUM_THREADS" not in os.environ:
-        os.environ["NUMBA_NUM_THREADS"] = str(threads)
-
-
 def _died(run, why: str) -> dict:
     message = f"the worker process running it died ({why})"
     try:
@@ -333,14 +328,15 @@ def _run_local(todo, jobs, runner, results, quiet, stream, total) -> list[dict]:
     progress = Progress(total, skipped, min(jobs, max(len(todo), 1)), stream, quiet)
     progress.show(force=True)
     ctx = multiprocessing.get_context("spawn")
-    threads = max(1, default_jobs() // max(1, min(jobs, len(todo) or 1)))
+    # N processes each using every core would oversubscribe the machine.
+    threads = worker_threads(default_jobs(), min(jobs, len(todo) or 1))
     pending = list(todo)
     suspects = []
     try:
         while pending:
             workers = min(jobs, len(pending))
             broken = False
-            pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+            pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=init_worker,
                                           initargs=(threads,))
             try:
                 futures = {pool.submit(execute_run, str(r.deck), str(r.outdir), runner): r for r in pending}
@@ -379,7 +375,7 @@ def _run_local(todo, jobs, runner, results, quiet, stream, total) -> list[dict]:
                 suspects.extend(pending)
                 pending = []
         for run in suspects:
-            with cf.ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_init_worker,
+            with cf.ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=init_worker,
                                         initargs=(default_jobs(),)) as pool:
                 try:
                     res = pool.submit(execute_run, str(run.deck), str(run.outdir), runner).result()
