@@ -53,33 +53,37 @@ def peak(deck: Path, out: Path, sets: list[str]) -> tuple[int, int, float]:
     return rc, rss, wall
 
 
-def pipeline(base: Path, n: int, sigma_g: float, dem: bool) -> dict[str, tuple[int, int, float]]:
-    """Every mode on an n-primary aggregate in BASE; returns mode -> (status, peak bytes, wall s)."""
+def pipeline(base: Path, n: int, sigma_g: float, dem: bool, reuse: bool = False) -> dict[str, tuple[int, int, float]]:
+    """Every mode on an n-primary aggregate in BASE; returns mode -> (status, peak bytes, wall s).
+    ``reuse``: an aggregate of n primaries already in BASE is taken instead of generated (and measured)."""
     base.mkdir(parents=True, exist_ok=True)
     inputs = base / "inputs"
     if not inputs.exists():
         shutil.copytree(ROOT / "inputs", inputs, ignore=shutil.ignore_patterns("studies"))
-    # Small primaries of the log-normal radii need a shorter step than the examples' 5e-14 s.
+    # The smallest primaries of 10^5 log-normal radii need a far shorter step than the examples' 5e-14 s.
     few = lambda dt: [f"run.dt={dt!r}", f"run.t_tot={STEPS * dt!r}", "run.n_dumps=2"]  # noqa: E731
     res = {}
     gen = inputs / "generate_tunable_example.toml"
     agg = base / "generate_tunable" / "state_final.h5"
     sets = [f"generate.n_part={n}", f"generate.sigma_g={sigma_g}"]
-    if agg.exists() and json.loads((agg.parent / "summary.json").read_text()).get("n_particles") == n:
-        print(f"    generate (tunable): reusing {agg}", flush=True)
+    measured = base / "generate_tunable_peak.json"
+    if reuse and agg.exists() and measured.exists() and json.loads(measured.read_text())[0] == 0:
+        print(f"    generate (tunable): reusing {agg} and its measurement", flush=True)
+        res["generate (tunable)"] = tuple(json.loads(measured.read_text()))
     else:
         res["generate (tunable)"] = peak(gen, base / "generate_tunable", sets)
+        measured.write_text(json.dumps(res["generate (tunable)"]))
     path = [f'aggregate.path="{agg}"', "aggregate.type=h5"]
     res["neck"] = peak(inputs / "neck_example.toml", base / "neck", path)
     necked = [f'aggregate.path="{base / "neck" / "state_final.h5"}"', "aggregate.type=h5"]
     # A substrate large enough for the aggregate: the examples' 0.7 um square holds 150 primaries.
     side = f"substrate.size={max(7e-7, 4.0 * 14e-9 * n ** 0.6)!r}"
-    res["deposit"] = peak(inputs / "deposit_example.toml", base / "deposit", [*path, side, *few(2.5e-14)])
+    res["deposit"] = peak(inputs / "deposit_example.toml", base / "deposit", [*path, side, *few(1e-14)])
     deposited = [f'aggregate.path="{base / "deposit" / "state_final.h5"}"', "aggregate.type=h5"]
     res["deform"] = peak(inputs / "deform_example.toml", base / "deform",
-                         [*necked, "deform.relax_time=0.0", *few(2.5e-14)])
-    res["afm"] = peak(inputs / "afm_example.toml", base / "afm", [*deposited, side, *few(2.5e-14)])
-    res["restructure"] = peak(inputs / "restructure_example.toml", base / "restructure", [*path, *few(2.5e-14)])
+                         [*necked, "deform.relax_time=0.0", *few(1e-14)])
+    res["afm"] = peak(inputs / "afm_example.toml", base / "afm", [*deposited, side, *few(1e-14)])
+    res["restructure"] = peak(inputs / "restructure_example.toml", base / "restructure", [*path, *few(1e-14)])
     if dem:
         box = 2.5e-7 * (n / 40.0) ** (1.0 / 3.0)
         res["generate (dem)"] = peak(inputs / "generate_example.toml", base / "generate_dem",
@@ -107,7 +111,7 @@ def main() -> None:
         # The first pass fills numba's cache (a compiling process peaks far higher), the second is measured.
         pipeline(work / "n150", 150, args.sigma_g, not args.no_dem)
         small = pipeline(work / "n150", 150, args.sigma_g, not args.no_dem)
-        big = pipeline(work / f"n{args.n}", args.n, args.sigma_g, not args.no_dem)
+        big = pipeline(work / f"n{args.n}", args.n, args.sigma_g, not args.no_dem, reuse=True)
     finally:
         if tmp is not None:
             tmp.cleanup()
@@ -116,7 +120,7 @@ def main() -> None:
         per = rss / args.n
         marginal = (rss - fixed) / (args.n - 150) if fixed else float("nan")
         verdict = "met" if per < TARGET else "not met"
-        status = "" if rc == 0 else f" (exit {rc})"
+        status = "" if rc == 0 else f" (exit {rc}{': not coagulated, as expected' if 'dem' in mode else ''})"
         print(f"  {mode:<19} peak {rss / 2**20:7.0f} MiB = {per:6.0f} B/primary ({verdict}); at 150 primaries "
               f"{fixed / 2**20:5.0f} MiB; marginal {marginal:6.0f} B/primary; {wall:5.1f} s{status}", flush=True)
 

@@ -487,3 +487,18 @@ def test_cadence_stops_at_every_due_event_once():
         stops.append((step, sorted(cadence.due(step))))
     assert stops == [(4, ["check"]), (6, ["apply load"]), (8, ["check"]), (10, ["dump"]), (12, ["check"]),
                      (16, ["check"]), (20, ["check", "dump"])]
+
+
+def test_farthest_pair_in_blocks_is_the_brute_force_pair(monkeypatch):
+    from scipy.spatial import ConvexHull
+
+    from sootdem_cli.modes import deform
+
+    x = np.random.default_rng(7).normal(size=(400, 3))
+    v = ConvexHull(x).vertices
+    d2 = ((x[v][:, None, :] - x[v][None, :, :]) ** 2).sum(-1)
+    a, b = np.unravel_index(np.argmax(d2), d2.shape)
+    expected = tuple(sorted((int(v[a]), int(v[b]))))
+    assert deform.farthest_pair(x) == expected
+    monkeypatch.setattr(deform, "_PAIR_BLOCK", 1)  # one row per block
+    assert deform.farthest_pair(x) == expected

@@ -26,6 +26,8 @@ from sootdem_cli.scene.build import make_scene
 
 ENERGY_NAMES = ("energy_tensile", "energy_compressive", "energy_tangential", "energy_rolling", "energy_torsional")
 TWIN_PREFIX = "twin__"
+# Elements of one block of the hull vertices' squared-distance matrix (2 MB).
+_PAIR_BLOCK = 1 << 18
 
 
 def farthest_pair(x: np.ndarray) -> tuple[int, int]:
@@ -37,8 +39,16 @@ def farthest_pair(x: np.ndarray) -> tuple[int, int]:
         except Exception:  # flat or degenerate aggregates: compare everything
             idx = np.arange(len(x))
     pts = x[idx]
-    d2 = ((pts[:, None, :] - pts[None, :, :]) ** 2).sum(-1)
-    a, b = np.unravel_index(np.argmax(d2), d2.shape)
+    # In row blocks: a large aggregate's hull has thousands of vertices, and the whole (V, V, 3) difference
+    # array would be hundreds of MB. Strictly greater keeps the first maximum in row-major order, as one argmax.
+    best, a, b = -1.0, 0, 0
+    rows = max(1, _PAIR_BLOCK // len(pts))
+    for start in range(0, len(pts), rows):
+        d2 = ((pts[start:start + rows, None, :] - pts[None, :, :]) ** 2).sum(-1)
+        k = int(np.argmax(d2))
+        if d2.flat[k] > best:
+            best, (a, b) = float(d2.flat[k]), np.unravel_index(k, d2.shape)
+            a += start
     i, j = sorted((int(idx[a]), int(idx[b])))
     return i, j
 
