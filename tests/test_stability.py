@@ -160,3 +160,22 @@ def test_refusal_names_the_limit_and_the_fix(tmp_path):
         check_time_step(scene, "warn")
     text = str(err.value)
     assert "beyond the stability limit of this aggregate" in text and f"use dt <= {lim.dt_stable:.3g} s" in text
+
+
+def test_time_step_limits_do_not_depend_on_the_assembly_blocks(monkeypatch):
+    # The check assembles its sparse matrices a block of pairs at a time (memory O(block), not 27 KB a
+    # pair); blocks of 5 pairs, necks and substrate walls included, give the same limit as one block.
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from scenes import scenes
+
+    from sootdem_cli.scene import checks
+
+    scene = dict(scenes(1))["deposition"]
+    whole = time_step_limits(scene)
+    monkeypatch.setattr(checks, "_PAIR_CHUNK", 5)
+    blocked = time_step_limits(scene)
+    assert blocked.dt_stable == pytest.approx(whole.dt_stable, rel=1e-12)
+    assert blocked.omega_max == pytest.approx(whole.omega_max, rel=1e-12)
+    assert blocked.mode_primary == whole.mode_primary

@@ -131,8 +131,8 @@ def _pair_jacobians(x, radius, pairs, walls: bool):
 
 
 def _largest_eigenpair(a, dim):
-    """Largest eigenvalue of the sparse symmetric PSD matrix ``a`` and its eigenvector."""
-    if a.nnz == 0:
+    """Largest eigenvalue of the sparse symmetric PSD matrix ``a`` (or a LinearOperator) and its eigenvector."""
+    if getattr(a, "nnz", 1) == 0:
         return 0.0, np.zeros(dim)
     if dim <= 60:
         lam, vec = np.linalg.eigh(a.toarray())
@@ -144,6 +144,16 @@ def _largest_eigenpair(a, dim):
     start = 1.0 + np.arange(dim) % 7
     lam, vec = eigsh(a, k=1, which="LA", tol=1e-9, v0=start)
     return float(lam[0]), vec[:, 0]
+
+
+def _weighted_sum(alpha, a, beta, b, dim):
+    """alpha a + beta b; above the dense size as an operator, so that no third matrix (and its two scaled
+    copies) is held: the matrices are the time-step check's peak memory."""
+    if dim <= 60:
+        return alpha * a + beta * b
+    from scipy.sparse.linalg import LinearOperator
+
+    return LinearOperator((dim, dim), matvec=lambda v: alpha * (a @ v) + beta * (b @ v), dtype=np.float64)
 
 
 def touching_pairs(scene) -> np.ndarray:
@@ -201,6 +211,10 @@ class TimeStepLimits:
                 f"accurate dt <= {self.dt_accurate:.3g} s (omega dt <= {ACCURATE_OMEGA_DT:g})"]
 
 
+# Pairs whose sparse-matrix entries are built at once by the time-step check (about 30 MB of temporaries).
+_PAIR_CHUNK = 8192
+
+
 def time_step_limits(scene) -> TimeStepLimits:
     """The exact linear stability limit of this scene's springs and dashpots (see the note above)."""
     from sootdem_cli.effects import EFFECTS
@@ -217,31 +231,44 @@ def time_step_limits(scene) -> TimeStepLimits:
                                np.where(mobile, 1.0 / np.sqrt(scene.inertia), 0.0)[:, None].repeat(3, 1)],
                               axis=1).ravel()  # dof 6 i + (0..2 translation, 3..5 rotation)
     keys = {"n": (p.K_N, p.G_N), "t": (p.K_T, p.G_T), "r": (p.K_R, p.G_R), "o": (p.K_O, p.G_O)}
-    parts = {"k": ([], [], []), "g": ([], [], [])}
+    import scipy.sparse as sp
+
+    dim = 6 * n
+    mats = {"k": sp.csr_matrix((dim, dim)), "g": sp.csr_matrix((dim, dim))}
 
     def add(pairs, base, wall):
-        if len(pairs) == 0:
-            return
-        i = pairs[:, 0]
-        if wall:
-            dofs = np.concatenate([6 * i[:, None] + np.arange(3), 6 * i[:, None] + 3 + np.arange(3)], axis=1)
-            jac = _pair_jacobians(np.tile([0.0, 0.0, 1.0], (len(i), 1)), radius, pairs, True)
-        else:
-            j = pairs[:, 1]
-            dofs = np.concatenate([6 * i[:, None] + np.arange(3), 6 * j[:, None] + np.arange(3),
-                                   6 * i[:, None] + 3 + np.arange(3), 6 * j[:, None] + 3 + np.arange(3)], axis=1)
-            jac = _pair_jacobians(x, radius, pairs, False)
-        for mode, (k_key, g_key) in keys.items():
-            b = jac[mode] * inv_sqrt[dofs][:, None, :]
-            btb = np.einsum("pki,pkj->pij", b, b)
-            for what, key in (("k", k_key), ("g", g_key)):
-                coeff = float(P[base + key])
-                if coeff == 0.0:
+        # In blocks of pairs, each pair's four modes summed into one 12 x 12 (6 x 6 for a wall) block before
+        # it enters the sparse matrix: entry lists for every mode of every pair at once took 27 KB a pair
+        # (4.2 GB of a 10^5-primary deposition's set-up); now the matrices themselves are the peak.
+        for start in range(0, len(pairs), _PAIR_CHUNK):
+            chunk = pairs[start:start + _PAIR_CHUNK]
+            i = chunk[:, 0]
+            if wall:
+                dofs = np.concatenate([6 * i[:, None] + np.arange(3), 6 * i[:, None] + 3 + np.arange(3)], axis=1)
+                jac = _pair_jacobians(np.tile([0.0, 0.0, 1.0], (len(i), 1)), radius, chunk, True)
+            else:
+                j = chunk[:, 1]
+                dofs = np.concatenate([6 * i[:, None] + np.arange(3), 6 * j[:, None] + np.arange(3),
+                                       6 * i[:, None] + 3 + np.arange(3), 6 * j[:, None] + 3 + np.arange(3)],
+                                      axis=1)
+                jac = _pair_jacobians(x, radius, chunk, False)
+            blocks = {"k": None, "g": None}
+            for mode, (k_key, g_key) in keys.items():
+                coeffs = {"k": float(P[base + k_key]), "g": float(P[base + g_key])}
+                if not any(coeffs.values()):
                     continue
-                rows, cols, vals = parts[what]
-                rows.append(np.repeat(dofs, dofs.shape[1], axis=1).ravel())
-                cols.append(np.tile(dofs, (1, dofs.shape[1])).ravel())
-                vals.append((coeff * btb).ravel())
+                b = jac[mode] * inv_sqrt[dofs][:, None, :]
+                btb = np.einsum("pki,pkj->pij", b, b)
+                for what, coeff in coeffs.items():
+                    if coeff != 0.0:
+                        blocks[what] = coeff * btb if blocks[what] is None else blocks[what] + coeff * btb
+            if blocks["k"] is None and blocks["g"] is None:
+                continue
+            rows = np.repeat(dofs, dofs.shape[1], axis=1).ravel()
+            cols = np.tile(dofs, (1, dofs.shape[1])).ravel()
+            for what, block in blocks.items():
+                if block is not None:
+                    mats[what] = mats[what] + sp.csr_matrix((block.ravel(), (rows, cols)), shape=(dim, dim))
 
     for effect in EFFECTS:
         springs = getattr(effect, "SPRINGS", None)
@@ -249,14 +276,6 @@ def time_step_limits(scene) -> TimeStepLimits:
             continue
         base, where = springs
         add(acting[where], base, where == "wall")
-    import scipy.sparse as sp
-
-    dim = 6 * n
-    mats = {}
-    for what in ("k", "g"):
-        rows, cols, vals = parts[what]
-        mats[what] = (sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                                    shape=(dim, dim)).tocsr() if rows else sp.csr_matrix((dim, dim)))
     lagged = bool(scene.IP[p.FLAGS] & p.LAGGED_DASHPOTS)
     c = damping_weight(lagged)
 
@@ -273,7 +292,8 @@ def time_step_limits(scene) -> TimeStepLimits:
     where = primary_of(vec_g if c * nu * dt_stable > 0.25 * (omega * dt_stable) ** 2 else vec_k)
     if math.isfinite(dt_stable):
         for _ in range(8):
-            lam, vec = _largest_eigenpair(0.25 * dt_stable ** 2 * mats["k"] + c * dt_stable * mats["g"], dim)
+            lam, vec = _largest_eigenpair(_weighted_sum(0.25 * dt_stable ** 2, mats["k"], c * dt_stable, mats["g"],
+                                                        dim), dim)
             slope = vec @ (0.5 * dt_stable * (mats["k"] @ vec) + c * (mats["g"] @ vec))
             where = primary_of(vec)
             if lam <= 0.0 or slope <= 0.0:
