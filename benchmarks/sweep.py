@@ -10,6 +10,8 @@ the same amount of work. Throughput is runs per minute of wall time; the target 
 --jobs 2 at >= 1.9x the throughput of one run. The sweep with --jobs 1 is printed too: it separates what
 the pool's amortised start-up buys from what the second core buys. The engine threads each run used come
 from its summary.json; the load average before each measurement is printed, because the machine is shared.
+CPU seconds per run (the sweep process and its workers, from getrusage) tell oversubscription apart from a
+busy machine: threads that fight over the cores burn more CPU per run, other users' processes do not.
 Numbers are printed, not asserted.
 """
 
@@ -18,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -55,17 +58,24 @@ def prepare(base: Path, t_tot: float, n_dumps: int, runs: int) -> tuple[Path, Pa
     return base / "deck.toml", base / "sweep.toml"
 
 
-def timed(cmd: list[str], cwd: Path) -> float:
+def timed(cmd: list[str], cwd: Path) -> tuple[float, float]:
+    """(wall s, CPU s of the process and every worker it waited for) of one command."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed:\n{proc.stderr[-2000:]}")
-    return wall
+    return wall, (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
 
 
-def threads_used(folder: Path) -> list[int]:
-    return sorted({int(json.loads(p.read_text()).get("threads") or 0) for p in folder.rglob("summary.json")})
+def threads_used(folder: Path) -> str:
+    """The engine threads the runs used, and the median of their stepping time (from summary.json)."""
+    summaries = [json.loads(p.read_text()) for p in folder.rglob("summary.json")]
+    threads = sorted({int(s.get("threads") or 0) for s in summaries})
+    stepping = sorted(float((s.get("timings") or {}).get("stepping_s") or 0.0) for s in summaries)
+    return f"{threads}, stepping {stepping[len(stepping) // 2]:.2f} s a run (median)"
 
 
 def main() -> None:
@@ -82,21 +92,23 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="sootdem_bench_sweep_") as tmp:
         base = Path(tmp)
         deck, sweep = prepare(base, args.t_tot, args.n_dumps, args.runs)
-        timed([*SOOTDEM, "run", str(deck), "-o", str(base / "warm"), "--quiet", "--set", "run.t_tot=5e-13"], base)
+        timed([*SOOTDEM, "run", str(deck), "-o", str(base / "warm"), "--quiet", "--set", "run.t_tot=5e-13", "--set", "run.n_dumps=1"], base)
         single, pooled = [], {1: [], args.jobs: []}
         for rep in range(args.repeat):
             avg = load()
-            wall = timed([*SOOTDEM, "run", str(deck), "-o", str(base / f"one_{rep}"), "--quiet"], base)
+            wall, cpu = timed([*SOOTDEM, "run", str(deck), "-o", str(base / f"one_{rep}"), "--quiet"], base)
             single.append(wall)
-            print(f"  one run alone (sootdem run):   {wall:6.2f} s  = {60 / wall:5.1f} runs/min   "
-                  f"threads {threads_used(base / f'one_{rep}')}   load before {avg}", flush=True)
+            print(f"  one run alone (sootdem run):   {wall:6.2f} s  = {60 / wall:5.1f} runs/min, CPU {cpu:5.2f} s a run;"
+                  f" threads {threads_used(base / f'one_{rep}')}; load before {avg}", flush=True)
             for jobs in sorted(pooled):
                 avg = load()
                 out = base / f"sweep_j{jobs}_{rep}"
-                wall = timed([*SOOTDEM, "sweep", str(sweep), "-o", str(out), "--jobs", str(jobs), "--quiet"], base)
+                wall, cpu = timed([*SOOTDEM, "sweep", str(sweep), "-o", str(out), "--jobs", str(jobs), "--quiet"],
+                                  base)
                 pooled[jobs].append(wall)
                 print(f"  sweep of {args.runs}, --jobs {jobs}:          {wall:6.2f} s  = {60 * args.runs / wall:5.1f} "
-                      f"runs/min   threads {threads_used(out)}   load before {avg}", flush=True)
+                      f"runs/min, CPU {cpu / args.runs:5.2f} s a run; threads {threads_used(out)}; load before {avg}",
+                      flush=True)
         one = min(single)
         for jobs, walls in sorted(pooled.items()):
             ratio = args.runs * one / min(walls)

@@ -229,6 +229,19 @@ def test_streamed_sampled_hull_area_equals_all_at_once(monkeypatch):
     assert m.projected_hull_area(x, r, "xz") == pytest.approx(expected, rel=1e-13)
 
 
+def test_union_area_in_blocks_equals_one_block(monkeypatch):
+    # The disc union is resolved UNION_BLOCK discs at a time (memory O(block)); blocks of 3 discs and
+    # neighbour tables split down to single discs give the one-block area, stacked identical discs included.
+    x = np.concatenate([random_walk_aggregate(90, 6), np.zeros((3, 3))])
+    r = R * (0.6 + 0.8 * np.random.default_rng(6).random(len(x)))
+    r[-3:] = r[-1]  # three identical discs on top of each other
+    one = {p: m.projected_union_area(x, r, p) for p in m.PLANES}
+    monkeypatch.setattr(m, "UNION_BLOCK", 3)
+    monkeypatch.setattr(m, "_NEIGHBOUR_CELLS", 1)
+    for plane, area in one.items():
+        assert m.projected_union_area(x, r, plane) == pytest.approx(area, rel=1e-12)
+
+
 def test_candidate_depth_is_blocked(monkeypatch):
     # The (points x facets) distances are computed in row blocks; one row per block gives the same depths.
     x = random_walk_aggregate(80, 5)

@@ -471,63 +471,105 @@ def _arc_integral(cx, cy, rad, t1, t2):
     return 0.5 * (rad * rad * (t2 - t1) + rad * cx * (np.sin(t2) - np.sin(t1)) - rad * cy * (np.cos(t2) - np.cos(t1)))
 
 
+#: Discs whose boundary arcs are resolved together by the union area (their neighbour lists, a few MB).
+UNION_BLOCK = 2048
+
+
+#: Largest (discs x neighbours) table of one neighbour query (8 MB of indices and as much of distances).
+_NEIGHBOUR_CELLS = 1 << 20
+
+
+def _neighbours(tree, c: np.ndarray, lo: int, hi: int, reach: float) -> tuple[np.ndarray, np.ndarray]:
+    """(owner, other) for every disc ``owner`` in lo..hi-1 and every other disc within ``reach`` of it."""
+    counts = tree.query_ball_point(c[lo:hi], reach, return_length=True)
+    k = int(counts.max())
+    if (hi - lo) * k > _NEIGHBOUR_CELLS and hi - lo > 1:
+        mid = (lo + hi) // 2
+        a, b = _neighbours(tree, c, lo, mid, reach), _neighbours(tree, c, mid, hi, reach)
+        return np.concatenate((a[0], b[0])), np.concatenate((a[1], b[1]))
+    _, idx = tree.query(c[lo:hi], k=k, distance_upper_bound=reach)
+    idx = np.asarray(idx, dtype=np.int64).reshape(hi - lo, k)
+    owner = np.broadcast_to(np.arange(lo, hi, dtype=np.int64)[:, None], idx.shape)
+    keep = (idx < c.shape[0]) & (idx != owner)  # a missing neighbour has index n
+    return owner[keep], idx[keep]
+
+
 def _disc_union_area(c: np.ndarray, r: np.ndarray) -> float:
-    """Exact area of a union of discs by Green's theorem over the uncovered boundary arcs."""
+    """Exact area of a union of discs by Green's theorem over the uncovered boundary arcs.
+
+    UNION_BLOCK discs at a time, each with the discs within reach of it (both orders of every pair), so that
+    memory is O(block) however many discs overlap in the projection: all pairs at once took about 100 bytes
+    a pair, and a projected 10^5-primary aggregate has 1.7 million of them.
+    """
     n = c.shape[0]
     c = c - c.mean(axis=0)  # keeps the arc terms, which cancel in the sum, of modest size
     eps = 1e-12 * r.max()
-    pairs = np.empty((0, 2), dtype=np.int64)
-    if n > 1:
-        pairs = cKDTree(c).query_pairs(2.0 * r.max(), output_type="ndarray").astype(np.int64)
-    i, j = pairs[:, 0], pairs[:, 1]
-    d = np.linalg.norm(c[i] - c[j], axis=1)
-    near = d < r[i] + r[j]
-    i, j, d = i[near], j[near], d[near]
+    if n == 1:
+        return float(np.pi * r[0] ** 2)
+    tree = cKDTree(c)
+    reach = 2.0 * r.max()
+
+    def overlapping(lo, hi, reach):
+        owner, other = _neighbours(tree, c, lo, hi, reach)
+        d = np.linalg.norm(c[owner] - c[other], axis=1)
+        near = d < r[owner] + r[other]
+        owner, other, d = owner[near], other[near], d[near]
+        # Disc a lies inside disc b if d + r_a <= r_b; identical discs (stacked spheres in a projection) each
+        # lie inside the other, and the one with the lower index is kept.
+        owner_in = d + r[owner] <= r[other] + eps
+        other_in = d + r[other] <= r[owner] + eps
+        return owner, other, d, owner_in, other_in
+
     covered = np.zeros(n, dtype=bool)
-    # Disc a lies inside disc b if d + r_a <= r_b; identical discs (stacked spheres in a projection) each
-    # lie inside the other, and the one with the lower index is kept.
-    i_in_j = d + r[i] <= r[j] + eps
-    j_in_i = d + r[j] <= r[i] + eps
-    covered[i[i_in_j & ~(j_in_i & (i < j))]] = True
-    covered[j[j_in_i & ~(i_in_j & (j < i))]] = True
-    live = ~covered[i] & ~covered[j] & ~i_in_j & ~j_in_i
-    # Each crossing pair covers an arc of both circles; gather them per circle.
-    owner = np.concatenate((i[live], j[live]))
-    other = np.concatenate((j[live], i[live]))
-    dd = np.concatenate((d[live], d[live]))
-    delta = c[other] - c[owner]
-    centre_angle = np.arctan2(delta[:, 1], delta[:, 0])
-    ro, rt = r[owner], r[other]
-    half = np.arccos(np.clip((ro * ro + dd * dd - rt * rt) / (2.0 * ro * dd), -1.0, 1.0))
+    # A disc can only lie inside one at most r_max - r_min (+ eps) away: a short search (none but stacked
+    # discs for equal radii) instead of a second pass over every overlapping pair.
+    inside_reach = float(r.max() - r.min()) + 2.0 * eps
+    for lo in range(0, n, UNION_BLOCK):
+        owner, other, _, owner_in, other_in = overlapping(lo, min(n, lo + UNION_BLOCK), inside_reach)
+        covered[owner[owner_in & ~(other_in & (owner < other))]] = True
+
     two_pi = 2.0 * np.pi
-    start = np.mod(centre_angle - half, two_pi)
-    stop = start + 2.0 * half
-    # Intervals that wrap past 2 pi are unrolled into [0, 2 pi) pieces.
-    wrap = stop > two_pi
-    owner = np.concatenate((owner, owner[wrap]))
-    s_all = np.concatenate((start, np.zeros(wrap.sum())))
-    e_all = np.concatenate((np.minimum(stop, two_pi), stop[wrap] - two_pi))
-    # All circles at once: circle k's angles are shifted by 8 k (8 > 2 pi), so one sort orders the intervals
-    # circle by circle and one running maximum is the covered reach within each circle (the reach carried
-    # over from circle k - 1 stays below 8 k). Uncovered arcs are the gaps between the reach and the next start.
-    order = np.lexsort((s_all, owner))
-    owner, s_all, e_all = owner[order], s_all[order], e_all[order]
-    base = 8.0 * owner
-    reach = np.maximum.accumulate(e_all + base)
-    gap_start = np.maximum(np.concatenate(([-np.inf], reach[:-1]))[:len(reach)], base) - base
-    gap_stop = s_all
-    last = np.ones(len(owner), dtype=bool)
-    last[:-1] = owner[1:] != owner[:-1]
-    # the arc from each circle's last reach round to 2 pi
-    gap_start = np.concatenate((gap_start, reach[last] - base[last]))
-    gap_stop = np.concatenate((gap_stop, np.full(int(last.sum()), two_pi)))
-    gap_owner = np.concatenate((owner, owner[last]))
-    open_ = gap_stop > gap_start
-    k = gap_owner[open_]
-    area = float(np.sum(_arc_integral(c[k, 0], c[k, 1], r[k], gap_start[open_], gap_stop[open_])))
-    # circles crossed by none: whole
+    area = 0.0
     crossed = np.zeros(n, dtype=bool)
-    crossed[owner] = True
+    for lo in range(0, n, UNION_BLOCK):
+        owner, other, dd, owner_in, other_in = overlapping(lo, min(n, lo + UNION_BLOCK), reach)
+        # Each crossing pair covers an arc of both circles; here, the arc of the owner.
+        live = ~covered[owner] & ~covered[other] & ~owner_in & ~other_in
+        owner, other, dd = owner[live], other[live], dd[live]
+        if not len(owner):
+            continue
+        delta = c[other] - c[owner]
+        centre_angle = np.arctan2(delta[:, 1], delta[:, 0])
+        ro, rt = r[owner], r[other]
+        half = np.arccos(np.clip((ro * ro + dd * dd - rt * rt) / (2.0 * ro * dd), -1.0, 1.0))
+        start = np.mod(centre_angle - half, two_pi)
+        stop = start + 2.0 * half
+        # Intervals that wrap past 2 pi are unrolled into [0, 2 pi) pieces.
+        wrap = stop > two_pi
+        owner = np.concatenate((owner, owner[wrap]))
+        s_all = np.concatenate((start, np.zeros(wrap.sum())))
+        e_all = np.concatenate((np.minimum(stop, two_pi), stop[wrap] - two_pi))
+        # All circles of the block at once: circle k's angles are shifted by 8 (k - lo) (8 > 2 pi), so one sort
+        # orders the intervals circle by circle and one running maximum is the covered reach within each
+        # circle (the reach carried over from the circle before stays below its base). Uncovered arcs are the
+        # gaps between the reach and the next start.
+        order = np.lexsort((s_all, owner))
+        owner, s_all, e_all = owner[order], s_all[order], e_all[order]
+        base = 8.0 * (owner - lo)
+        reach_ = np.maximum.accumulate(e_all + base)
+        gap_start = np.maximum(np.concatenate(([-np.inf], reach_[:-1])), base) - base
+        gap_stop = s_all
+        last = np.ones(len(owner), dtype=bool)
+        last[:-1] = owner[1:] != owner[:-1]
+        # the arc from each circle's last reach round to 2 pi
+        gap_start = np.concatenate((gap_start, reach_[last] - base[last]))
+        gap_stop = np.concatenate((gap_stop, np.full(int(last.sum()), two_pi)))
+        gap_owner = np.concatenate((owner, owner[last]))
+        open_ = gap_stop > gap_start
+        k = gap_owner[open_]
+        area += float(np.sum(_arc_integral(c[k, 0], c[k, 1], r[k], gap_start[open_], gap_stop[open_])))
+        crossed[owner] = True
+    # circles crossed by none: whole
     whole = ~covered & ~crossed
     area += float(np.pi * np.sum(r[whole] ** 2))
     return float(area)
