@@ -217,7 +217,7 @@ _PAIR_CHUNK = 8192
 
 def time_step_limits(scene) -> TimeStepLimits:
     """The exact linear stability limit of this scene's springs and dashpots (see the note above)."""
-    from sootdem_cli.effects import EFFECTS
+    from sootdem_cli.engine.effects import EFFECTS
     from sootdem_cli.engine import params as p
 
     n = scene.n
@@ -276,6 +276,12 @@ def time_step_limits(scene) -> TimeStepLimits:
             continue
         base, where = springs
         add(acting[where], base, where == "wall")
+    for effect in EFFECTS:
+        # Springs to fixed points (no dashpot): k / m on the diagonal of each tied primary's translations.
+        if hasattr(effect, "point_springs") and scene.has(effect.BITS[0]):
+            tied, k = effect.point_springs(P)
+            dofs = (6 * np.asarray(tied)[:, None] + np.arange(3)).ravel()
+            mats["k"] = mats["k"] + sp.csr_matrix((k * inv_sqrt[dofs] ** 2, (dofs, dofs)), shape=(dim, dim))
     lagged = bool(scene.IP[p.FLAGS] & p.LAGGED_DASHPOTS)
     c = damping_weight(lagged)
 
