@@ -1,6 +1,6 @@
 """Peak memory of the whole `sootdem run` process, mode by mode, per primary.
 
-    python benchmarks/memory.py                    # 10^5 primaries (about 15 minutes on 2 shared cores)
+    python benchmarks/memory.py                    # 10^5 primaries (10-15 minutes on 2 shared cores)
     python benchmarks/memory.py --n 150000 --keep /tmp/mem   # keep the folders (and reuse the aggregate)
 
 Every mode runs as a fresh `sootdem run` process on one generated aggregate: the tunable generator makes it

@@ -38,7 +38,7 @@ SCRIPTS = {
     "engine.py": ([], ["--quick"]),
     "scenes.py": ([], []),
     "memory.py": ([], ["--n", "20000", "--no-dem"]),
-    "sweep.py": ([], ["--repeat", "1"]),
+    "sweep.py": (["--repeat", "2"], ["--repeat", "1"]),
 }
 
 
