@@ -208,3 +208,22 @@ def test_numpy_lanczos_limits_are_arpack_limits(tmp_path, deck_name, monkeypatch
     assert (ours.omega_primary, ours.nu_primary, ours.mode_primary) == \
         (arpack.omega_primary, arpack.nu_primary, arpack.mode_primary)
     assert ours.describe() == arpack.describe()
+
+
+def test_time_step_limits_do_not_depend_on_the_assembly_blocks(monkeypatch):
+    # The check assembles its sparse matrices a block of pairs at a time (memory O(block), not 27 KB a
+    # pair); blocks of 5 pairs, necks and substrate walls included, give the same limit as one block.
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from scenes import scenes
+
+    from sootdem_cli.scene import checks
+
+    scene = dict(scenes(1))["deposition"]
+    whole = time_step_limits(scene)
+    monkeypatch.setattr(checks, "_PAIR_CHUNK", 5)
+    blocked = time_step_limits(scene)
+    assert blocked.dt_stable == pytest.approx(whole.dt_stable, rel=1e-12)
+    assert blocked.omega_max == pytest.approx(whole.omega_max, rel=1e-12)
+    assert blocked.mode_primary == whole.mode_primary

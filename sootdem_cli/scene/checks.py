@@ -289,6 +289,10 @@ class TimeStepLimits:
                 f"accurate dt <= {self.dt_accurate:.3g} s (omega dt <= {ACCURATE_OMEGA_DT:g})"]
 
 
+# Pairs whose sparse-matrix entries are built at once by the time-step check (about 30 MB of temporaries).
+_PAIR_CHUNK = 8192
+
+
 def time_step_limits(scene) -> TimeStepLimits:
     """The exact linear stability limit of this scene's springs and dashpots (see the note above)."""
     from sootdem_cli.engine.effects import EFFECTS
@@ -308,31 +312,39 @@ def time_step_limits(scene) -> TimeStepLimits:
     parts = {"k": ([], [], []), "g": ([], [], [])}
 
     def add(pairs, base, wall):
-        if len(pairs) == 0:
-            return
-        i = pairs[:, 0]
-        if wall:
-            dofs = np.concatenate([6 * i[:, None] + np.arange(3), 6 * i[:, None] + 3 + np.arange(3)], axis=1)
-            jac = _pair_jacobians(np.tile([0.0, 0.0, 1.0], (len(i), 1)), radius, pairs, True)
-        else:
-            j = pairs[:, 1]
-            dofs = np.concatenate([6 * i[:, None] + np.arange(3), 6 * j[:, None] + np.arange(3),
-                                   6 * i[:, None] + 3 + np.arange(3), 6 * j[:, None] + 3 + np.arange(3)], axis=1)
-            jac = _pair_jacobians(x, radius, pairs, False)
-        blocks = {"k": None, "g": None}  # per pair, summed over the modes
-        for mode, (k_key, g_key) in keys.items():
-            b = jac[mode] * inv_sqrt[dofs][:, None, :]
-            btb = np.einsum("pki,pkj->pij", b, b)
-            for what, key in (("k", k_key), ("g", g_key)):
-                coeff = float(P[base + key])
-                if coeff != 0.0:
-                    blocks[what] = coeff * btb if blocks[what] is None else blocks[what] + coeff * btb
-        for what, block in blocks.items():
-            if block is not None:
-                rows, cols, vals = parts[what]
-                rows.append(np.repeat(dofs, dofs.shape[1], axis=1).ravel())
-                cols.append(np.tile(dofs, (1, dofs.shape[1])).ravel())
-                vals.append(block.ravel())
+        # In blocks of pairs, each pair's four modes summed into one 12 x 12 (6 x 6 for a wall) block before
+        # it enters the entry lists: entries for every mode of every pair at once took 27 KB a pair (4.2 GB
+        # of a 10^5-primary deposition's set-up), and the Jacobians of all pairs at once as much again.
+        for start in range(0, len(pairs), _PAIR_CHUNK):
+            chunk = pairs[start:start + _PAIR_CHUNK]
+            i = chunk[:, 0]
+            if wall:
+                dofs = np.concatenate([6 * i[:, None] + np.arange(3), 6 * i[:, None] + 3 + np.arange(3)], axis=1)
+                jac = _pair_jacobians(np.tile([0.0, 0.0, 1.0], (len(i), 1)), radius, chunk, True)
+            else:
+                j = chunk[:, 1]
+                dofs = np.concatenate([6 * i[:, None] + np.arange(3), 6 * j[:, None] + np.arange(3),
+                                       6 * i[:, None] + 3 + np.arange(3), 6 * j[:, None] + 3 + np.arange(3)],
+                                      axis=1)
+                jac = _pair_jacobians(x, radius, chunk, False)
+            blocks = {"k": None, "g": None}
+            for mode, (k_key, g_key) in keys.items():
+                coeffs = {"k": float(P[base + k_key]), "g": float(P[base + g_key])}
+                if not any(coeffs.values()):
+                    continue
+                b = jac[mode] * inv_sqrt[dofs][:, None, :]
+                btb = np.einsum("pki,pkj->pij", b, b)
+                for what, coeff in coeffs.items():
+                    if coeff != 0.0:
+                        blocks[what] = coeff * btb if blocks[what] is None else blocks[what] + coeff * btb
+            if blocks["k"] is None and blocks["g"] is None:
+                continue
+            for what, block in blocks.items():
+                if block is not None:
+                    rows, cols, vals = parts[what]
+                    rows.append(np.repeat(dofs, dofs.shape[1], axis=1).ravel())
+                    cols.append(np.tile(dofs, (1, dofs.shape[1])).ravel())
+                    vals.append(block.ravel())
 
     for effect in EFFECTS:
         springs = getattr(effect, "SPRINGS", None)
