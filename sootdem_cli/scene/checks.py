@@ -184,24 +184,40 @@ _ARPACK_ABOVE = 30_000
 _LANCZOS_TOL = 1e-9
 
 
-def _largest_eigenpair(a: _SymmetricMatrix, dim: int):
-    """Largest eigenvalue of the sparse symmetric PSD matrix ``a`` and its eigenvector."""
+def _uses_arpack(dim: int) -> bool:
+    """Whether a scene of ``dim`` degrees of freedom is checked with scipy's sparse matrices and ARPACK."""
+    return dim > max(_ARPACK_ABOVE, 60)
+
+
+def _largest_eigenpair(a, dim: int):
+    """Largest eigenvalue of the sparse symmetric PSD matrix ``a`` and its eigenvector: a _SymmetricMatrix,
+    or (when _uses_arpack) a scipy sparse matrix or LinearOperator."""
+    # A fixed start vector keeps the verdict reproducible (a dense eigh of 900 x 900 took 0.5-15 s on the
+    # shared 2-core machine: Lanczos needs a few dozen products with the sparse matrix instead).
+    start = 1.0 + np.arange(dim) % 7
+    if _uses_arpack(dim):
+        if getattr(a, "nnz", 1) == 0:
+            return 0.0, np.zeros(dim)
+        from scipy.sparse.linalg import eigsh
+
+        lam, vec = eigsh(a, k=1, which="LA", tol=_LANCZOS_TOL, v0=start)
+        return float(lam[0]), vec[:, 0]
     if a.nnz == 0 or not np.any(a.vals):
         return 0.0, np.zeros(dim)
     if dim <= 60:
         lam, vec = np.linalg.eigh(a.toarray())
         return float(lam[-1]), vec[:, -1]
-    # A fixed start vector keeps the verdict reproducible (a dense eigh of 900 x 900 took 0.5-15 s on the
-    # shared 2-core machine: Lanczos needs a few dozen products with the sparse matrix instead).
-    start = 1.0 + np.arange(dim) % 7
-    if dim > _ARPACK_ABOVE:
-        import scipy.sparse as sp
-        from scipy.sparse.linalg import eigsh
-
-        csr = sp.coo_matrix((a.vals, (a.rows, a.cols)), shape=(dim, dim)).tocsr()
-        lam, vec = eigsh(csr, k=1, which="LA", tol=_LANCZOS_TOL, v0=start)
-        return float(lam[0]), vec[:, 0]
     return _lanczos_largest(a, start)
+
+
+def _weighted_sum(alpha: float, k, beta: float, g):
+    """alpha k + beta g: on their shared pattern (numpy matrices), or as an operator (scipy), so that no third
+    matrix and its scaled copies are held: the matrices are the time-step check's peak memory."""
+    if isinstance(k, _SymmetricMatrix):
+        return k.combined(alpha, g, beta)
+    from scipy.sparse.linalg import LinearOperator
+
+    return LinearOperator(k.shape, matvec=lambda v: alpha * (k @ v) + beta * (g @ v), dtype=np.float64)
 
 
 def _lanczos_largest(a: _SymmetricMatrix, start: np.ndarray):
@@ -309,7 +325,23 @@ def time_step_limits(scene) -> TimeStepLimits:
                                np.where(mobile, 1.0 / np.sqrt(scene.inertia), 0.0)[:, None].repeat(3, 1)],
                               axis=1).ravel()  # dof 6 i + (0..2 translation, 3..5 rotation)
     keys = {"n": (p.K_N, p.G_N), "t": (p.K_T, p.G_T), "r": (p.K_R, p.G_R), "o": (p.K_O, p.G_O)}
+    dim = 6 * n
+    # A large scene goes to ARPACK and is assembled straight into scipy's sparse matrices, a block of pairs at a
+    # time; the entry lists of the numpy path, all held until they are summed, took 25-37 KB a primary at 10^5
+    # primaries (benchmarks/memory.py). A small one stays in numpy: importing scipy.sparse costs every start.
+    large = _uses_arpack(dim)
     parts = {"k": ([], [], []), "g": ([], [], [])}
+    if large:
+        import scipy.sparse as sp
+
+        mats = {"k": sp.csr_matrix((dim, dim)), "g": sp.csr_matrix((dim, dim))}
+
+    def enter(what, rows, cols, vals):
+        if large:
+            mats[what] = mats[what] + sp.csr_matrix((vals, (rows, cols)), shape=(dim, dim))
+        else:
+            for entries, new in zip(parts[what], (rows, cols, vals)):
+                entries.append(new)
 
     def add(pairs, base, wall):
         # In blocks of pairs, each pair's four modes summed into one 12 x 12 (6 x 6 for a wall) block before
@@ -341,10 +373,8 @@ def time_step_limits(scene) -> TimeStepLimits:
                 continue
             for what, block in blocks.items():
                 if block is not None:
-                    rows, cols, vals = parts[what]
-                    rows.append(np.repeat(dofs, dofs.shape[1], axis=1).ravel())
-                    cols.append(np.tile(dofs, (1, dofs.shape[1])).ravel())
-                    vals.append(block.ravel())
+                    enter(what, np.repeat(dofs, dofs.shape[1], axis=1).ravel(),
+                          np.tile(dofs, (1, dofs.shape[1])).ravel(), block.ravel())
 
     for effect in EFFECTS:
         springs = getattr(effect, "SPRINGS", None)
@@ -357,12 +387,9 @@ def time_step_limits(scene) -> TimeStepLimits:
         if hasattr(effect, "point_springs") and scene.has(effect.BITS[0]):
             tied, k = effect.point_springs(P)
             dofs = (6 * np.asarray(tied)[:, None] + np.arange(3)).ravel()
-            rows, cols, vals = parts["k"]
-            rows.append(dofs)
-            cols.append(dofs)
-            vals.append(k * inv_sqrt[dofs] ** 2)
-    dim = 6 * n
-    mats = _assemble(dim, parts)
+            enter("k", dofs, dofs, k * inv_sqrt[dofs] ** 2)
+    if not large:
+        mats = _assemble(dim, parts)
     lagged = bool(scene.IP[p.FLAGS] & p.LAGGED_DASHPOTS)
     c = damping_weight(lagged)
 
@@ -379,7 +406,7 @@ def time_step_limits(scene) -> TimeStepLimits:
     where = primary_of(vec_g if c * nu * dt_stable > 0.25 * (omega * dt_stable) ** 2 else vec_k)
     if math.isfinite(dt_stable):
         for _ in range(8):
-            step_matrix = mats["k"].combined(0.25 * dt_stable ** 2, mats["g"], c * dt_stable)
+            step_matrix = _weighted_sum(0.25 * dt_stable ** 2, mats["k"], c * dt_stable, mats["g"])
             lam, vec = _largest_eigenpair(step_matrix, dim)
             slope = vec @ (0.5 * dt_stable * (mats["k"] @ vec) + c * (mats["g"] @ vec))
             where = primary_of(vec)
