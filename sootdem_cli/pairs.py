@@ -16,7 +16,7 @@ import itertools
 
 import numpy as np
 
-__all__ = ["pairs_within", "connected_labels"]
+__all__ = ["pairs_within", "pairs_within_gap", "connected_labels"]
 
 # Cells per axis are capped so that the linear cell index fits an int64 however small the cutoff is
 # against the extent of the points; a cell wider than the cutoff only adds candidates that the distance
@@ -93,6 +93,25 @@ def _sorted(i: np.ndarray, j: np.ndarray) -> np.ndarray:
     pairs[:, 0] = i[rank]
     pairs[:, 1] = j[rank]
     return pairs
+
+
+def pairs_within_gap(x, r, gap: float, return_gaps: bool = False):
+    """Pairs (i < j) of spheres (centres ``x``, radii ``r``, an (N,) array) whose surface gap
+    |x_i - x_j| - r_i - r_j is <= ``gap``, overlaps included, sorted by i, then j; with their gaps if
+    ``return_gaps``. Every pair within the largest possible centre distance 2 max(r) + gap, filtered by the
+    exact gap."""
+    x = np.asarray(x, dtype=np.float64)
+    r = np.asarray(r, dtype=np.float64)
+    gap = float(gap)
+    cutoff = 2.0 * float(r.max()) + gap if len(r) else 0.0
+    if x.shape[0] < 2 or cutoff <= 0.0:
+        pairs = np.empty((0, 2), dtype=np.int64)
+        return (pairs, np.empty(0)) if return_gaps else pairs
+    pairs = pairs_within(x, cutoff)
+    gaps = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1) - r[pairs[:, 0]] - r[pairs[:, 1]]
+    keep = gaps <= gap
+    pairs = pairs[keep].reshape(-1, 2)
+    return (pairs, gaps[keep]) if return_gaps else pairs
 
 
 def connected_labels(n: int, pairs) -> tuple[int, np.ndarray]:

@@ -29,7 +29,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from sootdem_cli.pairs import connected_labels, pairs_within
+from sootdem_cli import pairs as pair_search
+from sootdem_cli.pairs import connected_labels
 
 __all__ = [
     "center_of_mass",
@@ -170,20 +171,11 @@ def pairs_within_gap(x, r, gap: float, return_gaps: bool = False):
     Overlapping pairs (negative gap) count. A KD-tree finds every pair within the largest possible centre
     distance 2 max(r) + gap, then the exact gap filters them. Returns an (K, 2) int array sorted
     lexicographically, plus the (K,) gaps if ``return_gaps``. Exactly touching spheres have a gap of
-    rounding size: pass a small positive ``gap`` to count them reliably.
+    rounding size: pass a small positive ``gap`` to count them reliably. (sootdem_cli.pairs.pairs_within_gap,
+    with the positions and radii checked and a scalar radius broadcast.)
     """
     x = _positions(x)
-    r = _radii(r, x.shape[0])
-    gap = float(gap)
-    cutoff = 2.0 * r.max() + gap
-    if x.shape[0] < 2 or cutoff <= 0.0:
-        pairs = np.empty((0, 2), dtype=np.int64)
-        return (pairs, np.empty(0)) if return_gaps else pairs
-    pairs = pairs_within(x, cutoff)
-    gaps = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1) - r[pairs[:, 0]] - r[pairs[:, 1]]
-    keep = gaps <= gap
-    pairs = pairs[keep].reshape(-1, 2)
-    return (pairs, gaps[keep]) if return_gaps else pairs
+    return pair_search.pairs_within_gap(x, _radii(r, x.shape[0]), gap, return_gaps)
 
 
 def coordination_number(x, r, gap: float | None = None) -> float:

@@ -9,7 +9,6 @@ import numpy as np
 from sootdem_cli.analysis.morphology import pairs_within_gap
 from sootdem_cli.errors import DeckError
 from sootdem_cli.io.aggregates import Aggregate, read_aggregate, read_neck_vtk
-from sootdem_cli.pairs import pairs_within
 from sootdem_cli.scene import necks as neck_rules
 
 
@@ -129,8 +128,7 @@ def gap_diagnostics(x: np.ndarray, r: np.ndarray, necks: np.ndarray) -> dict:
         out["max_neck_gap"] = float(max(d.max(), 0.0))
         out["max_neck_overlap"] = float(max(-d.min(), 0.0))
     if len(x) > 1:
-        pairs = pairs_within(x, 2.0 * float(r.max()))
-        if len(pairs):
-            d = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1) - r[pairs[:, 0]] - r[pairs[:, 1]]
-            out["max_overlap"] = float(max(-d.min(), 0.0))
+        _, overlaps = pairs_within_gap(x, r, 0.0, return_gaps=True)
+        if len(overlaps):
+            out["max_overlap"] = float(max(-overlaps.min(), 0.0))
     return out

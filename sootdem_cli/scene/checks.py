@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sootdem_cli.errors import DeckError
-from sootdem_cli.pairs import pairs_within
+from sootdem_cli.pairs import pairs_within, pairs_within_gap
 
 # Largest initial overlap accepted, relative to the smaller radius. A contact overlapping by 10 % of
 # r = 14 nm stores k delta^2 / 2 = 1e-14 J at k = 1e4 N/m: enough to throw the pair apart at ~1 km/s.
@@ -257,11 +257,7 @@ def touching_pairs(scene) -> np.ndarray:
     n = scene.n
     if n < 2:
         return np.zeros((0, 2), np.int64)
-    pairs = pairs_within(scene.x, 2.0 * float(scene.radius.max()) + 1e-9)
-    if len(pairs) == 0:
-        return np.zeros((0, 2), np.int64)
-    gap = (np.linalg.norm(scene.x[pairs[:, 0]] - scene.x[pairs[:, 1]], axis=1)
-           - scene.radius[pairs[:, 0]] - scene.radius[pairs[:, 1]])
+    pairs, gap = pairs_within_gap(scene.x, scene.radius, 1e-9, return_gaps=True)
     touching = pairs[gap < 1e-9]  # a nanometre closes under van der Waals at once
     if len(scene.necks) and len(touching):
         necked = set(map(tuple, np.sort(scene.necks, axis=1).tolist()))

@@ -4,7 +4,7 @@ Everything here is a pure function of arrays in SI units: positions ``x`` (N, 3)
 in m. Neck lists are (K, 2) int64 arrays of pairs ``i < j`` in row-major (lexicographic) order, the order
 the reference keeps its bonded pairs and its per-neck strengths in (model.md §5.2, §6.2-6.4).
 
-Neighbour search is ``sootdem_cli.pairs.pairs_within`` (a cell grid, cKDTree above 50,000 primaries); the two
+Neighbour search is ``sootdem_cli.pairs.pairs_within_gap`` (a cell grid, cKDTree above 50,000 primaries); the two
 inherently sequential loops (union-find over the candidates in row-major order, and the Gauss-Seidel
 gap-removal sweeps) are numba kernels. Both scale to N = 1e6 in seconds.
 """
@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 
 from sootdem_cli.errors import DeckError
-from sootdem_cli.pairs import pairs_within
+from sootdem_cli.pairs import pairs_within_gap
 
 __all__ = [
     "NeckPlacement",
@@ -82,25 +82,6 @@ def _as_rng(rng) -> np.random.Generator:
 # candidates
 # --------------------------------------------------------------------------------------------------
 
-def _pairs_within_reach(x: np.ndarray, r: np.ndarray, extra: float) -> tuple[np.ndarray, np.ndarray]:
-    """All i < j whose centre distance can be below r_i + r_j + extra, with their gaps."""
-    n = x.shape[0]
-    if n < 2:
-        return np.zeros((0, 2), dtype=np.int64), np.zeros(0)
-    reach = 2.0 * float(np.max(r)) + extra
-    pairs = pairs_within(x, reach)
-    if pairs.size == 0:
-        return np.zeros((0, 2), dtype=np.int64), np.zeros(0)
-    d = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1)
-    gap = d - (r[pairs[:, 0]] + r[pairs[:, 1]])
-    return pairs, gap
-
-
-def _sorted_rows(pairs: np.ndarray) -> np.ndarray:
-    order = np.lexsort((pairs[:, 1], pairs[:, 0]))
-    return pairs[order]
-
-
 def candidate_pairs(x, r, d_crit) -> np.ndarray:
     """Pairs that get a neck at construction: i < j with |gap| < d_crit, gap = |x_i - x_j| - (r_i + r_j).
 
@@ -110,9 +91,9 @@ def candidate_pairs(x, r, d_crit) -> np.ndarray:
     """
     x, r = _as_xr(x, r)
     d_crit = _check_d_crit(d_crit)
-    pairs, gap = _pairs_within_reach(x, r, d_crit)
+    pairs, gap = pairs_within_gap(x, r, d_crit, return_gaps=True)
     pairs = pairs[np.abs(gap) < d_crit]
-    return _sorted_rows(pairs) if pairs.size else np.zeros((0, 2), dtype=np.int64)
+    return pairs  # in row-major order, as pairs_within_gap returns them
 
 
 # --------------------------------------------------------------------------------------------------
@@ -248,7 +229,7 @@ def _gauss_seidel(x, r, pairs, n_iter, rel_tol):
 
 
 def _max_overlap_all(x: np.ndarray, r: np.ndarray) -> float:
-    pairs, gap = _pairs_within_reach(x, r, 0.0)
+    _, gap = pairs_within_gap(x, r, 0.0, return_gaps=True)
     return float(max(0.0, -np.min(gap))) if gap.size else 0.0
 
 
@@ -277,9 +258,8 @@ def remove_gaps(x, r, d_crit, n_iter: int = 10000, tol: float = 1e-15) -> tuple[
     tol = float(tol)
     if not (tol >= 0.0):
         raise ValueError("tol must be >= 0")
-    pairs, gap = _pairs_within_reach(x, r, d_crit)
-    pairs = pairs[np.abs(gap) <= d_crit]
-    pairs = _sorted_rows(pairs) if pairs.size else np.zeros((0, 2), dtype=np.int64)
+    pairs, gap = pairs_within_gap(x, r, d_crit, return_gaps=True)
+    pairs = pairs[np.abs(gap) <= d_crit]  # in row-major order
 
     centre = x.mean(axis=0) if x.shape[0] else np.zeros(3)
     work = x - centre
