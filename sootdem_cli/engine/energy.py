@@ -26,7 +26,7 @@ STORED_NAMES = ("kinetic_translational", "kinetic_rotational", "contact_elastic"
                 "vdw_potential", "coating_potential", "substrate_elastic", "substrate_vdw_potential",
                 "tip_elastic", "tip_vdw_potential", "substrate_coating_potential") + FIELD_ENERGIES
 (E_KT, E_KR, E_CONTACT, E_NECK, E_VDW, E_COAT, E_SUB, E_SUB_VDW, E_TIP, E_TIP_VDW, E_SUB_COAT) = range(11)
-E_FIELD = 11
+E_FIELD = len(STORED_NAMES) - len(FIELD_ENERGIES)  # the first field effect's energy
 
 
 @njit(**KERNEL)

@@ -22,12 +22,12 @@ from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.effects.neck import break_necks
 from sootdem_cli.engine.forces import forces_parallel, forces_serial, primary_range
-
-# A primary pressed into a rigid body (substrate, tip) by more than this fraction of its radius stops the run.
-MAX_BODY_OVERLAP = 0.5
 from sootdem_cli.engine.kernels.pair import log_cosh
 from sootdem_cli.engine.neighbors import build
 from sootdem_cli.engine.records import Pairs
+
+# A primary pressed into a rigid body (substrate, tip) by more than this fraction of its radius stops the run.
+MAX_BODY_OVERLAP = 0.5
 
 
 @njit(**KERNEL)

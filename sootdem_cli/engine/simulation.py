@@ -142,8 +142,7 @@ class Simulation:
     def energies(self) -> dict:
         s = self.state
         stored = stored_energies(s.particles, s.pairs, s.necks, s.bodies, s.params)
-        # A field effect that is off has no entry (its ledger line would be zero in every run without it).
-        off = {effect.ENERGIES[0] for effect in FIELD_EFFECTS if not self.has(effect.BITS[0])}
+        off = {effect.ENERGIES[0] for effect in self._field_effects_off()}
         out = {name: float(val) for name, val in zip(STORED_NAMES, stored) if name not in off}
         ledger = s.books.ledger
         for k, name in enumerate(p.LEDGER_NAMES):
@@ -168,9 +167,14 @@ class Simulation:
         s = self.state
         return neck_energies(s.particles, s.necks, s.params)
 
+    def _field_effects_off(self) -> list:
+        """The registry's field effects this scene does not have: they get no entry in the energies and
+        counters (a line that is zero in every run without them)."""
+        return [effect for effect in FIELD_EFFECTS if not self.has(effect.BITS[0])]
+
     def counters(self) -> dict:
         """Kernel evaluations per effect (a field effect that is off has no entry, as in energies)."""
-        off = {effect.COUNTERS[0] for effect in FIELD_EFFECTS if not self.has(effect.BITS[0])}
+        off = {effect.COUNTERS[0] for effect in self._field_effects_off()}
         return {name: int(self.state.books.counters[k]) for k, name in enumerate(COUNTER_NAMES) if name not in off}
 
     def alive_necks(self) -> np.ndarray:

@@ -1,6 +1,7 @@
 """Sintered necks: bonded normal, sliding, rolling and torsion springs with dashpots, breaking by per-mode
-thresholds or per-neck strengths (model.md §5-6). Kernels: engine/kernels/pair.py (spring_pair, bonded),
-engine/forces.py (neck_range), breaking in engine/loop.py."""
+thresholds or per-neck strengths (model.md §5-6). Its kernels are here: the bonded pass (neck_range, called
+by engine/forces.py), the breaking (break_necks, called by the time loop) and the per-neck energies; the
+spring-dashpot itself is engine/kernels/pair.py's spring_pair, which contacts share."""
 
 import math
 
