@@ -11,6 +11,10 @@ deform, deposit before afm). Each run is a fresh `sootdem run DECK -o OUT --quie
 compilation cache (a first, untimed 10-step run fills it). The split comes from the run's summary.json
 ("timings"); start-up is the process's wall time minus everything the run timed itself (interpreter, imports,
 deck reading, exit). Then every target of issue 15 is printed against its measurement.
+
+The processes run with Python's bytecode cache on, as an installed package has it: a shell that sets
+PYTHONDONTWRITEBYTECODE (this project's VM does) would otherwise have every process compile sootdem's own
+sources again (0.15-0.2 s of each start, measured 2026-12-18); the warm-up run writes the __pycache__ folders.
 """
 
 from __future__ import annotations
@@ -30,6 +34,8 @@ SOOTDEM = [sys.executable, "-m", "sootdem_cli"]
 PUBLISHED = ("restructuring_input.xml", "deposition_input.xml", "afm_necking_fraction_input.xml")
 EXAMPLES = ("neck_example.toml", "deform_example.toml", "deposit_example.toml", "afm_example.toml",
             "restructure_example.toml", "generate_tunable_example.toml")
+# A user's installed package has its bytecode; see the module docstring.
+CHILD_ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
 PARTS = ("startup_s", "setup_s", "compile_s", "stepping_s", "dumps_s", "analysis_s", "final_s")
 
 
@@ -48,7 +54,7 @@ def run(deck: Path, out: Path, overrides: list[str]) -> dict:
     sets = [a for o in overrides for a in ("--set", o)]
     t0 = time.perf_counter()
     proc = subprocess.run([*SOOTDEM, "run", str(deck), "-o", str(out), "--quiet", *sets], capture_output=True,
-                          text=True, cwd=deck.parent)
+                          text=True, cwd=deck.parent, env=CHILD_ENV)
     wall = time.perf_counter() - t0
     if proc.returncode != 0:
         return {"deck": deck.name, "error": (proc.stderr.strip().splitlines() or ["?"])[-1], "process_s": wall}
@@ -123,7 +129,7 @@ def main() -> None:
         first = jobs[0][0]
         subprocess.run([*SOOTDEM, "run", str(first), "-o", str(base / "warm"), "--quiet", "--set",
                         f"run.t_tot={10 * 5e-14}", "--set", "run.n_dumps=1"], capture_output=True, cwd=first.parent,
-                       env=os.environ)
+                       env=CHILD_ENV)
         rows = []
         for deck, overrides in jobs:
             best = None

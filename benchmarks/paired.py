@@ -53,7 +53,9 @@ def imported_from(tree: Path, cwd: Path) -> Path:
 
 
 def run_once(tree: Path, deck: str, outdir: Path, t_tot: float, n_dumps: int) -> dict:
-    env = dict(os.environ, PYTHONPATH=str(tree))
+    # With the bytecode cache on, as an installed package has it (end_to_end.py says why).
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["PYTHONPATH"] = str(tree)
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "sootdem_cli", "run", str(tree / "inputs" / f"{deck}.toml"), "-o",
                     str(outdir), "--overwrite", "--quiet", "--set", f"run.t_tot={t_tot!r}", "--set",

@@ -276,3 +276,34 @@ def test_sootdem_process_ends_a_finished_run_with_every_file_whole(tmp_path):
                               capture_output=True, text=True, timeout=600)
     assert profiled.returncode == 0, profiled.stderr
     assert profile.stat().st_size > 0
+
+
+def test_numba_start_leaves_scipy_linalg_unimported_and_blas_working():
+    """sootdem_cli loads scipy.linalg.cython_blas alone before numba's first compile (numba.np.arraymath
+    imports it to check for a BLAS, and the whole scipy.linalg package came with it): a compiled np.dot still
+    calls the BLAS, scipy.linalg imports later as usual and shares that module, and `sootdem --help`'s imports
+    load no numpy."""
+    import subprocess
+    import sys
+
+    code = """
+import sys
+import sootdem_cli.cli
+assert "numpy" not in sys.modules and "scipy" not in sys.modules
+import numpy as np
+from numba import njit
+
+@njit
+def dot(a, b):
+    return np.dot(a, b)
+
+assert dot(np.ones(3), np.arange(3.0)) == 3.0
+assert "numba.np.arraymath" in sys.modules
+print("scipy.linalg" in sys.modules)
+import scipy.linalg
+from scipy.linalg import cython_blas
+print(cython_blas is sys.modules["scipy.linalg.cython_blas"], float(scipy.linalg.eigh(np.diag([2.0, 1.0]))[0][0]))
+"""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["False", "True", "1.0"]
