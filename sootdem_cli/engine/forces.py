@@ -305,15 +305,75 @@ def forces_serial(particles, pairs, necks, bodies, params, scratch, vp, wp, t, d
         sphere = sphere_geometry(x, P, IP, t) if (flags & p.EFF_SPHERE) != 0 else _NO_SPHERE
         unary_range(0, n, x, v, w, vp, wp, radius, bodies, params, sphere, dt, soft_weight, f, fs, tq, acc0, cnt0)
     if (flags & p.EFF_APPLIED) != 0:
-        applied_force(x, vp, P, IP, f, acc0, cnt0)
+        applied_force(0, n, x, vp, P, IP, f, acc0, cnt0)
     if (flags & FIELD_BITS) != 0:
         field_forces(0, n, x, radius, P, flags, f, cnt0)
     add_soft_forces(0, n, soft_weight, f, fs)
 
 
+@njit(**KERNEL, inline="always")
+def pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, chunk_rows, neck_ij, neck_hist, neck_alive,
+               neck_chunks, P, flags, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt):
+    """The first phase of a threaded evaluation: chunk c's pairs and necks into its own force buffers (no
+    two chunks write one buffer), its accumulators and counters reset first."""
+    fb = fbuf[c]
+    tb = tqbuf[c]
+    fb[:, :] = 0.0
+    tb[:, :] = 0.0
+    if soft_weight != 0.0:
+        fsbuf[c][:, :] = 0.0
+    acc[c][:] = 0.0
+    cnt[c][:] = 0
+    pair_rows(chunk_rows[c], chunk_rows[c + 1], x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt,
+              soft_weight, fb, fsbuf[c], tb, acc[c], cnt[c])
+    if (flags & p.EFF_NECK) != 0:
+        neck_range(neck_chunks[c], neck_chunks[c + 1], x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P,
+                   flags, dt, fb, tb, acc[c], cnt[c])
+
+
+@njit(**KERNEL, inline="always")
+def primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, bodies, params, t, dt, soft_weight, fbuf, tqbuf, fsbuf, acc,
+                  cnt):
+    """The second phase, once every chunk's first phase is done: the buffers summed into the forces of chunk
+    c's primaries (a range of primary indices, primary_range), and the effects that act on each primary
+    alone, in the serial path's order."""
+    P = params.P
+    IP = params.IP
+    flags = IP[p.FLAGS]
+    n = x.shape[0]
+    n_chunks = fbuf.shape[0]
+    soft = soft_weight != 0.0
+    lo, hi = primary_range(n, c, n_chunks)
+    for i in range(lo, hi):
+        for d in range(3):
+            sf = 0.0
+            st = 0.0
+            ss = 0.0
+            for b in range(n_chunks):
+                sf += fbuf[b, i, d]
+                st += tqbuf[b, i, d]
+                if soft:
+                    ss += fsbuf[b, i, d]
+            f[i, d] = sf
+            tq[i, d] = st
+            if soft:
+                fs[i, d] = ss
+    if (flags & (p.EFF_SUBSTRATE | p.EFF_TIP | p.EFF_SPHERE)) != 0:
+        # Every chunk computes the sphere from all positions: the same result, no third phase.
+        sphere = sphere_geometry(x, P, IP, t) if (flags & p.EFF_SPHERE) != 0 else _NO_SPHERE
+        unary_range(lo, hi, x, v, w, vp, wp, radius, bodies, params, sphere, dt, soft_weight, f, fs, tq, acc[c],
+                    cnt[c])
+    if (flags & p.EFF_APPLIED) != 0:
+        applied_force(lo, hi, x, vp, P, IP, f, acc[c], cnt[c])
+    if (flags & FIELD_BITS) != 0:
+        field_forces(lo, hi, x, radius, P, flags, f, cnt[c])
+    add_soft_forces(lo, hi, soft_weight, f, fs)
+
+
 @njit(**KERNEL, parallel=True)
 def forces_parallel(particles, pairs, necks, bodies, params, scratch, vp, wp, t, dt, soft_weight):
-    """forces_serial split into chunks, each with its own force buffers, summed afterwards."""
+    """forces_serial split into chunks, each with its own force buffers, summed afterwards: the two phases
+    as two parallel loops (the time loop runs them inside one region instead, loop.team_steps)."""
     # The parallel regions capture arrays, not records: unpacked once here.
     x, v, w, radius, f, fs, tq = particles.x, particles.v, particles.w, particles.radius, particles.f, particles.fs, \
         particles.tq
@@ -321,51 +381,11 @@ def forces_parallel(particles, pairs, necks, bodies, params, scratch, vp, wp, t,
     neck_ij, neck_hist, neck_alive, neck_chunks = necks.ij, necks.hist, necks.alive, necks.chunks
     fbuf, tqbuf, fsbuf, acc, cnt = scratch.fbuf, scratch.tqbuf, scratch.fsbuf, scratch.acc, scratch.cnt
     P = params.P
-    IP = params.IP
-    n = x.shape[0]
-    soft = soft_weight != 0.0
-    flags = IP[p.FLAGS]
+    flags = params.IP[p.FLAGS]
     n_chunks = fbuf.shape[0]
-    use_necks = (flags & p.EFF_NECK) != 0
     for c in prange(n_chunks):
-        fb = fbuf[c]
-        tb = tqbuf[c]
-        sb = fsbuf[c]
-        fb[:, :] = 0.0
-        tb[:, :] = 0.0
-        if soft:
-            sb[:, :] = 0.0
-        pair_rows(chunk_rows[c], chunk_rows[c + 1], x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt,
-                  soft_weight, fb, sb, tb, acc[c], cnt[c])
-        if use_necks:
-            neck_range(neck_chunks[c], neck_chunks[c + 1], x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P,
-                       flags, dt, fb, tb, acc[c], cnt[c])
-    for i in prange(n):
-        for d in range(3):
-            sf = 0.0
-            st = 0.0
-            ss = 0.0
-            for c in range(n_chunks):
-                sf += fbuf[c, i, d]
-                st += tqbuf[c, i, d]
-                ss += fsbuf[c, i, d]
-            f[i, d] = sf
-            tq[i, d] = st
-            if soft:
-                fs[i, d] = ss
-    sphere = sphere_geometry(x, P, IP, t) if (flags & p.EFF_SPHERE) != 0 else _NO_SPHERE
-    if (flags & (p.EFF_SUBSTRATE | p.EFF_TIP | p.EFF_SPHERE)) != 0:
-        for c in prange(n_chunks):
-            lo, hi = primary_range(n, c, n_chunks)
-            unary_range(lo, hi, x, v, w, vp, wp, radius, bodies, params, sphere, dt, soft_weight, f, fs, tq, acc[c],
-                        cnt[c])
-    if (flags & p.EFF_APPLIED) != 0:
-        applied_force(x, vp, P, IP, f, acc[0], cnt[0])
-    if (flags & FIELD_BITS) != 0:
-        for c in prange(n_chunks):
-            lo, hi = primary_range(n, c, n_chunks)
-            field_forces(lo, hi, x, radius, P, flags, f, cnt[c])
-    if soft:
-        for c in prange(n_chunks):
-            lo, hi = primary_range(n, c, n_chunks)
-            add_soft_forces(lo, hi, soft_weight, f, fs)
+        pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, chunk_rows, neck_ij, neck_hist,
+                   neck_alive, neck_chunks, P, flags, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt)
+    for c in prange(n_chunks):
+        primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, bodies, params, t, dt, soft_weight, fbuf, tqbuf, fsbuf,
+                      acc, cnt)

@@ -20,11 +20,12 @@ from numba import njit, prange
 
 from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.engine import params as p
-from sootdem_cli.engine.effects.neck import break_necks
-from sootdem_cli.engine.forces import forces_parallel, forces_serial, primary_range
+from sootdem_cli.engine.effects.neck import break_necks, break_range
+from sootdem_cli.engine.forces import forces_parallel, forces_serial, pair_phase, primary_phase, primary_range
 from sootdem_cli.engine.kernels.pair import log_cosh
 from sootdem_cli.engine.neighbors import build
 from sootdem_cli.engine.records import Pairs
+from sootdem_cli.engine.sync import SYNC_VERDICT, VERDICT_ALONE, barrier, join_team, reset_sync
 
 # A primary pressed into a rigid body (substrate, tip) by more than this fraction of its radius stops the run.
 MAX_BODY_OVERLAP = 0.5
@@ -83,37 +84,35 @@ def step_forces(use_parallel, particles, pairs, necks, bodies, params, books, sc
     """Forces at the current state, the dashpots seeing the velocities vp, wp; ``dt`` advances the springs
     (0 for the evaluation before the first step), ``soft_weight`` multiplies the soft pair forces (see
     soft_weight_at). Inlined into the time loop (forces.forces_serial says why); ``evaluate_forces`` is the
-    same as a compiled call.
+    same as a compiled call. Returns the largest overlap with a rigid body (relative) and its primary."""
+    scratch.acc[:, :] = 0.0
+    scratch.cnt[:, :] = 0
+    if use_parallel:
+        forces_parallel(particles, pairs, necks, bodies, params, scratch, vp, wp, t, dt, soft_weight)
+    else:
+        forces_serial(particles, pairs, necks, bodies, params, scratch, vp, wp, t, dt, soft_weight)
+    book_evaluation(scratch.acc, scratch.cnt, books.ledger, books.counters, bodies.tip_state, params.P, soft_weight,
+                    weight)
+    return body_overlap(scratch.acc)
+
+
+@njit(**KERNEL, inline="always")
+def book_evaluation(acc, cnt, ledger, counters, tip_state, P, soft_weight, weight):
+    """Every chunk's accumulators and counters of an evaluation into the ledger, the counters and the tip's force.
 
     Powers (damping, external work) are integrated with the trapezoid rule that velocity Verlet implies:
     a force acts through two half-kicks, so its power counts dt/2 at the first evaluation (weight 0.5) and dt
     at every step, and the output subtracts the half-kick still to come (params.L_*_POWER).
     """
-    acc = scratch.acc
-    cnt = scratch.cnt
-    ledger = books.ledger
-    counters = books.counters
-    tip_state = bodies.tip_state
-    P = params.P
-    acc[:, :] = 0.0
-    cnt[:, :] = 0
-    if use_parallel:
-        forces_parallel(particles, pairs, necks, bodies, params, scratch, vp, wp, t, dt, soft_weight)
-    else:
-        forces_serial(particles, pairs, necks, bodies, params, scratch, vp, wp, t, dt, soft_weight)
     tip_fz = 0.0
     tip_soft_fz = 0.0
     damping = 0.0
     work = 0.0
     tip_work = 0.0
-    overlap = 0.0
-    overlap_i = -1
     for c in range(acc.shape[0]):
-        if acc[c, p.A_BODY_OVERLAP] > overlap:
-            overlap = acc[c, p.A_BODY_OVERLAP]
-            overlap_i = int(acc[c, p.A_BODY_OVERLAP_I])
         damping += acc[c, p.A_DAMP]
         ledger[p.L_FRICTION] += acc[c, p.A_FRIC]
+        ledger[p.L_FRACTURE] += acc[c, p.A_FRACTURE]
         work += acc[c, p.A_WORK]
         tip_work += acc[c, p.A_TIP_WORK]
         tip_fz += acc[c, p.A_TIP_FZ]
@@ -133,6 +132,18 @@ def step_forces(use_parallel, particles, pairs, necks, bodies, params, books, sc
     if soft_weight != 0.0:
         tip_state[p.TS_SOFT_FZ] = tip_soft_fz
     tip_state[p.TS_F_RAW] = -(tip_fz + tip_state[p.TS_SOFT_FZ])
+
+
+@njit(**KERNEL, inline="always")
+def body_overlap(acc):
+    """The largest overlap of a primary with a rigid body (relative to its radius) over the chunks, and that
+    primary (-1: none)."""
+    overlap = 0.0
+    overlap_i = -1
+    for c in range(acc.shape[0]):
+        if acc[c, p.A_BODY_OVERLAP] > overlap:
+            overlap = acc[c, p.A_BODY_OVERLAP]
+            overlap_i = int(acc[c, p.A_BODY_OVERLAP_I])
     return overlap, overlap_i
 
 
@@ -205,51 +216,67 @@ def kick_check(lo, hi, x, v, w, f, tq, radius, inv_mass, inv_inertia, dt, use_wa
     return bad, code, walls
 
 
-@njit(**KERNEL, parallel=True)
-def kick_drift_parallel(n_chunks, particles, dt, soft_change):
-    x, v, w, vp, wp, f, fs, tq = particles.x, particles.v, particles.w, particles.vp, particles.wp, particles.f, \
-        particles.fs, particles.tq
-    inv_mass, inv_inertia, x_ref = particles.inv_mass, particles.inv_inertia, particles.x_ref
-    n = x.shape[0]
-    moved = np.zeros(n_chunks)
-    for c in prange(n_chunks):
-        lo, hi = primary_range(n, c, n_chunks)
-        moved[c] = kick_drift(lo, hi, x, v, w, vp, wp, f, fs, tq, inv_mass, inv_inertia, x_ref, dt, soft_change)
-    return moved.max()
+@njit(**KERNEL, inline="always")
+def filter_tip(P, tip_state, dt):
+    """One step of the cantilever's second-order force filter (model.md §9.4)."""
+    w_f = P[p.OMEGA_TRANS]
+    tip_state[p.TS_F_APP] += tip_state[p.TS_DF_APP] * dt
+    tip_state[p.TS_DF_APP] += w_f * w_f * (tip_state[p.TS_F_RAW] - tip_state[p.TS_F_APP]
+                                           - (2.0 / w_f) * tip_state[p.TS_DF_APP]) * dt
 
 
-@njit(**KERNEL, parallel=True)
-def kick_check_parallel(n_chunks, particles, dt, use_walls, box, max_speed2):
-    x, v, w, f, tq, radius = particles.x, particles.v, particles.w, particles.f, particles.tq, particles.radius
-    inv_mass, inv_inertia = particles.inv_mass, particles.inv_inertia
-    n = x.shape[0]
-    found = np.full((n_chunks, 3), -1, np.int64)
-    for c in prange(n_chunks):
-        lo, hi = primary_range(n, c, n_chunks)
-        bad, code, walls = kick_check(lo, hi, x, v, w, f, tq, radius, inv_mass, inv_inertia, dt, use_walls, box,
-                                      max_speed2)
-        found[c, 0] = bad
-        found[c, 1] = code
-        found[c, 2] = walls
-    walls = 0
-    bad = -1
-    code = p.ST_OK
-    for c in range(n_chunks):
-        walls += found[c, 2]
-        # Chunks are in primary order: the first one that found a bad primary has the lowest index.
-        if bad < 0 and found[c, 0] >= 0:
-            bad = found[c, 0]
-            code = found[c, 1]
-    return bad, code, walls
+@njit(**KERNEL, inline="always")
+def record_tip(P, tip_state, record, record_n, t_new, record_period, dt):
+    """The force curve's next row (the caller has checked that the buffer has room)."""
+    k = record_n[0]
+    vz = tip_velocity(P, t_new)
+    tip_state[p.TS_CANTILEVER_WORK] += tip_state[p.TS_F_APP] * vz * record_period * dt
+    record[k, 0] = t_new
+    record[k, 1] = P[p.TIP_Z0] + tip_state[p.TS_OFFSET]
+    record[k, 2] = tip_state[p.TS_F_RAW]
+    record[k, 3] = tip_state[p.TS_F_APP]
+    record_n[0] = k + 1
 
 
 @njit(**KERNEL)
 def advance(n_steps, step0, use_parallel, particles, pairs, necks, bodies, params, books, scratch):
-    """Run ``n_steps`` steps from step ``step0``. Returns the (possibly rebuilt) neighbour list.
+    """Run ``n_steps`` steps from step ``step0``, on the threads of one persistent parallel region when
+    ``use_parallel`` (team_steps), else on this thread (serial_steps). Returns the (possibly rebuilt) neighbour
+    list.
 
     ``scratch.status`` receives (code, steps done, particle, step) — code ST_OK, or ST_NONFINITE with the first
-    particle whose state is not finite, or ST_RECORD_FULL when the force-curve buffer is full.
+    particle whose state is not finite, or ST_RECORD_FULL when the force-curve buffer is full. When the threads
+    of a region turn out not to run at the same time, scratch.sync's verdict says so (sync.VERDICT_ALONE) and
+    the remaining steps run serially.
     """
+    status = scratch.status
+    status[0] = p.ST_OK
+    status[1] = 0
+    status[2] = -1
+    status[3] = -1
+    if not use_parallel:
+        return serial_steps(n_steps, step0, True, particles, pairs, necks, bodies, params, books, scratch)
+    drift_first = True
+    while True:
+        reset_sync(scratch.sync)
+        team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, params, books, scratch)
+        if status[0] == p.ST_REBUILD:
+            # The region stopped after the drift of step status[1] for the list to be rebuilt (it reallocates,
+            # which the threads of a region cannot share), and goes on from there.
+            status[0] = p.ST_OK
+            pairs = rebuild_lists(particles, pairs, necks, params, scratch.fbuf.shape[0])
+            books.counters[p.C_REBUILDS] += 1
+            drift_first = False
+        elif scratch.sync[SYNC_VERDICT] == VERDICT_ALONE:
+            return serial_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, params, books, scratch)
+        else:
+            return pairs
+
+
+@njit(**KERNEL)
+def serial_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, params, books, scratch):
+    """Steps status[1]..n_steps-1 of advance on one thread; the first of them without its kick, drift and
+    rebuild test unless ``drift_first`` (a region stopped after them)."""
     x, v, w, vp, wp, f, fs, tq = particles.x, particles.v, particles.w, particles.vp, particles.wp, particles.f, \
         particles.fs, particles.tq
     radius, inv_mass, inv_inertia, x_ref = particles.radius, particles.inv_mass, particles.inv_inertia, particles.x_ref
@@ -274,34 +301,26 @@ def advance(n_steps, step0, use_parallel, particles, pairs, necks, bodies, param
     box = P[p.BOX_HALF]
     n_chunks = scratch.fbuf.shape[0]
     max_speed2 = P[p.MAX_SPEED] ** 2 if P[p.MAX_SPEED] > 0.0 else np.inf
-    status[0] = p.ST_OK
-    status[1] = 0
-    status[2] = -1
-    status[3] = -1
-    for s in range(n_steps):
+    s_first = status[1]
+    for s in range(s_first, n_steps):
         step = step0 + s
         t_new = (step + 1) * dt
         soft_weight = soft_weight_at(step + 1, soft_interval)
-        soft_change = soft_weight - soft_weight_at(step, soft_interval)
-        if use_parallel:
-            moved2 = kick_drift_parallel(n_chunks, particles, dt, soft_change)
-        else:
+        if drift_first or s > s_first:
+            soft_change = soft_weight - soft_weight_at(step, soft_interval)
             moved2 = kick_drift(0, n, x, v, w, vp, wp, f, fs, tq, inv_mass, inv_inertia, x_ref, dt, soft_change)
-        if use_tip:
-            tip_state[p.TS_OFFSET] = tip_offset(P, t_new)
-            # The dashpots see the half-step velocity of the primaries; the tip's matches it.
-            tip_state[p.TS_VZ] = tip_velocity(P, t_new - 0.5 * dt)
-        rebuild = (step + 1) % period == 0 if period > 0 else moved2 > half_skin2
-        if rebuild:
-            pairs = rebuild_lists(particles, pairs, necks, params, n_chunks)
-            counters[p.C_REBUILDS] += 1
-        overlap, overlap_i = step_forces(use_parallel, particles, pairs, necks, bodies, params, books, scratch, vp, wp,
-                                         t_new, dt, soft_weight, 1.0)
-        if use_parallel:
-            bad, code, walls = kick_check_parallel(n_chunks, particles, dt, use_walls, box, max_speed2)
-        else:
-            bad, code, walls = kick_check(0, n, x, v, w, f, tq, radius, inv_mass, inv_inertia, dt, use_walls, box,
-                                          max_speed2)
+            if use_tip:
+                tip_state[p.TS_OFFSET] = tip_offset(P, t_new)
+                # The dashpots see the half-step velocity of the primaries; the tip's matches it.
+                tip_state[p.TS_VZ] = tip_velocity(P, t_new - 0.5 * dt)
+            rebuild = (step + 1) % period == 0 if period > 0 else moved2 > half_skin2
+            if rebuild:
+                pairs = rebuild_lists(particles, pairs, necks, params, n_chunks)
+                counters[p.C_REBUILDS] += 1
+        overlap, overlap_i = step_forces(False, particles, pairs, necks, bodies, params, books, scratch, vp, wp, t_new,
+                                         dt, soft_weight, 1.0)
+        bad, code, walls = kick_check(0, n, x, v, w, f, tq, radius, inv_mass, inv_inertia, dt, use_walls, box,
+                                      max_speed2)
         counters[p.C_WALLS] += walls
         counters[p.C_STEPS] += 1
         if bad < 0 and overlap > MAX_BODY_OVERLAP:
@@ -323,29 +342,171 @@ def advance(n_steps, step0, use_parallel, particles, pairs, necks, bodies, param
                 old_damp = ledger[p.L_DAMPING_POWER]
                 old_work = ledger[p.L_WORK_POWER]
                 old_tip = ledger[p.L_TIP_POWER]
-                evaluate_forces(use_parallel, particles, pairs, necks, bodies, params, books, scratch, v, w, t_new, 0.0,
+                evaluate_forces(False, particles, pairs, necks, bodies, params, books, scratch, v, w, t_new, 0.0,
                                 soft_weight, 0.0)
-                half = 0.5 * dt
-                ledger[p.L_DAMPING] += half * (ledger[p.L_DAMPING_POWER] - old_damp)
-                ledger[p.L_WORK] += half * (ledger[p.L_WORK_POWER] - old_work)
-                ledger[p.L_TIP_WORK] += half * (ledger[p.L_TIP_POWER] - old_tip)
+                book_power_change(ledger, old_damp, old_work, old_tip, dt)
         if use_tip:
-            w_f = P[p.OMEGA_TRANS]
-            tip_state[p.TS_F_APP] += tip_state[p.TS_DF_APP] * dt
-            tip_state[p.TS_DF_APP] += w_f * w_f * (tip_state[p.TS_F_RAW] - tip_state[p.TS_F_APP]
-                                                   - (2.0 / w_f) * tip_state[p.TS_DF_APP]) * dt
+            filter_tip(P, tip_state, dt)
             if record_period > 0 and (step + 1) % record_period == 0:
-                k = record_n[0]
-                if k >= record.shape[0]:
+                if record_n[0] >= record.shape[0]:
                     status[0] = p.ST_RECORD_FULL
                     status[1] = s + 1
                     return pairs
-                vz = tip_velocity(P, t_new)
-                tip_state[p.TS_CANTILEVER_WORK] += tip_state[p.TS_F_APP] * vz * record_period * dt
-                record[k, 0] = t_new
-                record[k, 1] = P[p.TIP_Z0] + tip_state[p.TS_OFFSET]
-                record[k, 2] = tip_state[p.TS_F_RAW]
-                record[k, 3] = tip_state[p.TS_F_APP]
-                record_n[0] = k + 1
+                record_tip(P, tip_state, record, record_n, t_new, record_period, dt)
     status[1] = n_steps
     return pairs
+
+
+@njit(**KERNEL, inline="always")
+def book_power_change(ledger, old_damp, old_work, old_tip, dt):
+    """The half-kick still to come goes with the forces recomputed after necks broke, not with the old ones."""
+    half = 0.5 * dt
+    ledger[p.L_DAMPING] += half * (ledger[p.L_DAMPING_POWER] - old_damp)
+    ledger[p.L_WORK] += half * (ledger[p.L_WORK_POWER] - old_work)
+    ledger[p.L_TIP_WORK] += half * (ledger[p.L_TIP_POWER] - old_tip)
+
+
+@njit(**KERNEL, parallel=True)
+def team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, params, books, scratch):
+    """serial_steps on the threads of one parallel region, each owning a chunk: a range of primaries for the
+    kicks, the drift and the effects on each primary alone, a share of the pairs and of the necks for the
+    pair forces (forces.pair_phase/primary_phase). Three barriers a step (after the drift, after the pair forces,
+    after the kicks); every thread takes the same decisions from what all posted (scratch.team), and thread 0
+    alone writes the books, the tip's filter and record and the status. The region returns for a list rebuild
+    (ST_REBUILD) and when the steps are done or something stops them.
+
+    The arithmetic does not depend on the timing of the threads: each buffer has one writer and the sums run
+    in chunk order, so a run is reproducible bit for bit, and equal to forces_parallel's with as many chunks.
+    """
+    x, v, w, vp, wp, f, fs, tq = particles.x, particles.v, particles.w, particles.vp, particles.wp, particles.f, \
+        particles.fs, particles.tq
+    radius, inv_mass, inv_inertia, x_ref = particles.radius, particles.inv_mass, particles.inv_inertia, particles.x_ref
+    row_start, nbr, hist, pstate, chunk_rows = pairs
+    neck_ij, neck_hist, neck_alive, neck_chunks = necks.ij, necks.hist, necks.alive, necks.chunks
+    neck_strength, neck_break_step, neck_break_mode = necks.strength, necks.break_step, necks.break_mode
+    fbuf, tqbuf, fsbuf, acc, cnt = scratch.fbuf, scratch.tqbuf, scratch.fsbuf, scratch.acc, scratch.cnt
+    status, sync, team = scratch.status, scratch.sync, scratch.team
+    ledger, counters = books.ledger, books.counters
+    tip_state, record, record_n = bodies.tip_state, bodies.record, bodies.record_n
+    P = params.P
+    IP = params.IP
+    n = x.shape[0]
+    n_threads = fbuf.shape[0]
+    dt = P[p.DT]
+    flags = IP[p.FLAGS]
+    period = IP[p.REBUILD_PERIOD]
+    half_skin2 = (0.5 * P[p.SKIN]) ** 2
+    use_tip = (flags & p.EFF_TIP) != 0
+    use_walls = (flags & p.EFF_WALLS) != 0
+    breaking = (flags & (p.BREAK_PSI | p.BREAK_STRENGTH)) != 0
+    record_period = IP[p.RECORD_PERIOD]
+    record_capacity = record.shape[0]
+    soft_interval = IP[p.SOFT_INTERVAL]
+    box = P[p.BOX_HALF]
+    max_speed2 = P[p.MAX_SPEED] ** 2 if P[p.MAX_SPEED] > 0.0 else np.inf
+    s_first = status[1]
+    for c in prange(n_threads):
+        if join_team(sync, n_threads):
+            lo, hi = primary_range(n, c, n_threads)
+            mine = team[c]
+            s = s_first
+            drift = drift_first
+            while s < n_steps:
+                step = step0 + s
+                t_new = (step + 1) * dt
+                soft_weight = soft_weight_at(step + 1, soft_interval)
+                if drift:
+                    if c == 0 and use_tip:
+                        tip_state[p.TS_OFFSET] = tip_offset(P, t_new)
+                        tip_state[p.TS_VZ] = tip_velocity(P, t_new - 0.5 * dt)
+                    mine[p.TM_MOVED2] = kick_drift(lo, hi, x, v, w, vp, wp, f, fs, tq, inv_mass, inv_inertia, x_ref,
+                                                   dt, soft_weight - soft_weight_at(step, soft_interval))
+                    barrier(sync, n_threads)
+                    moved2 = 0.0
+                    for q in range(n_threads):
+                        moved2 = max(moved2, team[q, p.TM_MOVED2])
+                    if (step + 1) % period == 0 if period > 0 else moved2 > half_skin2:
+                        if c == 0:
+                            status[0] = p.ST_REBUILD
+                            status[1] = s
+                        break
+                drift = True
+                pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, chunk_rows, neck_ij, neck_hist,
+                           neck_alive, neck_chunks, P, flags, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt)
+                barrier(sync, n_threads)
+                primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, bodies, params, t_new, dt, soft_weight, fbuf,
+                              tqbuf, fsbuf, acc, cnt)
+                bad, code, walls = kick_check(lo, hi, x, v, w, f, tq, radius, inv_mass, inv_inertia, dt, use_walls,
+                                              box, max_speed2)
+                mine[p.TM_BAD] = bad
+                mine[p.TM_CODE] = code
+                mine[p.TM_WALLS] = walls
+                # (A thread whose own primaries went bad breaks nothing; one whose partner's did may: that step
+                # ends the run with an error.)
+                mine[p.TM_BROKEN] = 0.0
+                if breaking and bad < 0:
+                    mine[p.TM_BROKEN] = break_range(neck_chunks[c], neck_chunks[c + 1], step + 1, x, radius,
+                                                    row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive,
+                                                    neck_strength, neck_break_step, neck_break_mode, P, flags, acc[c],
+                                                    p.A_FRACTURE)
+                # Thread 0 writes the count in this step's tail, after the barrier below.
+                records_before = record_n[0]
+                barrier(sync, n_threads)
+                bad = -1
+                code = p.ST_OK
+                walls = 0
+                broken = 0
+                for q in range(n_threads):
+                    walls += int(team[q, p.TM_WALLS])
+                    broken += int(team[q, p.TM_BROKEN])
+                    if bad < 0 and team[q, p.TM_BAD] >= 0:
+                        bad = int(team[q, p.TM_BAD])
+                        code = int(team[q, p.TM_CODE])
+                overlap, overlap_i = body_overlap(acc)
+                if bad < 0 and overlap > MAX_BODY_OVERLAP:
+                    bad = overlap_i
+                    code = p.ST_CRUSHED
+                if c == 0:
+                    book_evaluation(acc, cnt, ledger, counters, tip_state, P, soft_weight, 1.0)
+                    counters[p.C_WALLS] += walls
+                    counters[p.C_STEPS] += 1
+                    counters[p.C_BREAKS] += broken
+                    if bad >= 0:
+                        status[0] = code
+                        status[1] = s + 1
+                        status[2] = bad
+                        status[3] = step
+                if bad >= 0:
+                    break
+                if broken > 0:
+                    # Rare: as in serial_steps, the forces again without the broken necks. The first barrier
+                    # keeps the accumulators until thread 0 has booked them.
+                    barrier(sync, n_threads)
+                    pair_phase(c, x, v, w, v, w, radius, row_start, nbr, hist, pstate, chunk_rows, neck_ij,
+                               neck_hist, neck_alive, neck_chunks, P, flags, 0.0, soft_weight, fbuf, tqbuf, fsbuf, acc,
+                               cnt)
+                    barrier(sync, n_threads)
+                    primary_phase(c, x, v, w, v, w, radius, f, fs, tq, bodies, params, t_new, 0.0, soft_weight, fbuf,
+                                  tqbuf, fsbuf, acc, cnt)
+                    barrier(sync, n_threads)
+                    if c == 0:
+                        old_damp = ledger[p.L_DAMPING_POWER]
+                        old_work = ledger[p.L_WORK_POWER]
+                        old_tip = ledger[p.L_TIP_POWER]
+                        book_evaluation(acc, cnt, ledger, counters, tip_state, P, soft_weight, 0.0)
+                        book_power_change(ledger, old_damp, old_work, old_tip, dt)
+                s += 1
+                if use_tip:
+                    due = record_period > 0 and (step + 1) % record_period == 0
+                    full = due and records_before >= record_capacity
+                    if c == 0:
+                        filter_tip(P, tip_state, dt)
+                        if due and not full:
+                            record_tip(P, tip_state, record, record_n, t_new, record_period, dt)
+                    if full:
+                        if c == 0:
+                            status[0] = p.ST_RECORD_FULL
+                            status[1] = s
+                        break
+            if c == 0 and s == n_steps:
+                status[1] = n_steps

@@ -133,7 +133,14 @@ A_TIP_FZ = 4           # z force of the tip's contacts on the primaries
 A_BODY_OVERLAP = 5     # largest overlap of a primary with a rigid body, relative to its radius
 A_BODY_OVERLAP_I = 6   # ... and that primary
 A_TIP_FZ_SOFT = 7      # z force of the tip's soft forces on the primaries, without the impulse weight
-N_ACC = 8
+A_FRACTURE = 8         # elastic energy of the necks a thread broke (loop.team_steps; the serial loop books it)
+N_ACC = 16             # a row of 128 bytes: two threads never write one cache line
+
+# What each thread of a persistent parallel region (loop.team_steps) posts for the others, a row per thread:
+# its largest squared displacement since the rebuild, its first bad primary (-1: none) with the status code,
+# its wall bounces and the necks it broke.
+TM_MOVED2, TM_BAD, TM_CODE, TM_WALLS, TM_BROKEN = range(5)
+N_TEAM = 16
 
 # Tip state vector.
 # TS_SOFT_FZ: z force of the tip's soft forces on the primaries at their last evaluation (no impulse weight).
@@ -148,3 +155,4 @@ ST_RECORD_FULL = 3
 ST_BREAK_LOG_FULL = 4
 ST_RUNAWAY = 5
 ST_CRUSHED = 6
+ST_REBUILD = 7   # internal to loop.advance: the region stopped after a drift for the list to be rebuilt

@@ -84,14 +84,17 @@ class Books(NamedTuple):
 
 
 class Scratch(NamedTuple):
-    """Rebuilt, never restored: per-thread force buffers, per-chunk accumulators and counters, and the
-    status the loop returns (code, steps done, primary, step)."""
+    """Rebuilt, never restored: per-thread force buffers, per-chunk accumulators and counters, the status
+    the loop returns (code, steps done, primary, step), and what the threads of a persistent parallel region
+    synchronise with (engine/sync.py) and post for each other (params.TM_*)."""
     fbuf: np.ndarray
     tqbuf: np.ndarray
     fsbuf: np.ndarray
     acc: np.ndarray
     cnt: np.ndarray
     status: np.ndarray
+    sync: np.ndarray
+    team: np.ndarray
 
 
 # The records an exact checkpoint stores, by the EngineState attribute that holds them.

@@ -14,20 +14,30 @@ from sootdem_cli.engine.effects.neck import neck_energies
 from sootdem_cli.engine.energy import STORED_NAMES, stored_energies
 from sootdem_cli.engine.loop import advance, evaluate_forces, rebuild_lists, soft_weight_at
 from sootdem_cli.engine.state import EngineState
+from sootdem_cli.engine.sync import SYNC_VERDICT, VERDICT_ALONE
 from sootdem_cli.errors import RunError
 
-# Below this many primaries one thread beats a parallel region per step (measured: benchmarks/engine.py).
-PARALLEL_MIN_PARTICLES = 4000
+# Below this many primaries one thread beats the threads of a persistent region (measured: benchmarks/engine.py).
+PARALLEL_MIN_PARTICLES = 100
+
+
+def available_cores() -> int:
+    """Threads numba may start, capped by the cores this process may run on (a batch scheduler's or taskset's
+    affinity mask): more threads than cores would make the region's spin barriers wait for descheduled threads."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cores = os.cpu_count() or 1
+    return max(1, min(numba.config.NUMBA_NUM_THREADS, cores))
 
 
 def choose_threads(n: int, requested: int = 0) -> int:
-    """Threads for n primaries: serial below PARALLEL_MIN_PARTICLES (a parallel region per step costs more than
-    it gives there: 150 primaries ran at 0.87 M particle-steps/s on 2 threads against 4.25 M on one), else all
-    available, capped by ``requested`` (run.threads) when it is set."""
-    available = numba.config.NUMBA_NUM_THREADS
-    if n < PARALLEL_MIN_PARTICLES:
-        return 1
-    return min(requested, available) if requested > 0 else available
+    """Threads for n primaries: ``requested`` (run.threads) when it is set, capped by the available cores;
+    else one below PARALLEL_MIN_PARTICLES and every available core above."""
+    available = available_cores()
+    if requested > 0:
+        return min(requested, available)
+    return 1 if n < PARALLEL_MIN_PARTICLES else available
 
 
 class Simulation:
@@ -100,6 +110,11 @@ class Simulation:
         s = self.state
         s.pairs = advance(n_steps, self.step, self.use_parallel, s.particles, s.pairs, s.necks, s.bodies, s.params,
                           s.books, s.scratch)
+        if self.use_parallel and s.scratch.sync[SYNC_VERDICT] == VERDICT_ALONE:
+            # The region's threads did not run at the same time (fewer free cores than threads, or a threading
+            # layer that ran them one after the other): advance finished the steps on one thread, and the rest
+            # of the run stays there.
+            self.use_parallel = False
         status = s.scratch.status
         done = int(status[1])
         self.step += done

@@ -14,6 +14,7 @@ from sootdem_cli.engine import neighbors
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.effects import N_COUNTERS
 from sootdem_cli.engine.records import PERSISTENT, Bodies, Books, Necks, Pairs, Params, Particles, Scratch
+from sootdem_cli.engine.sync import new_sync
 
 
 class IncompleteState(KeyError):
@@ -58,7 +59,8 @@ class EngineState:
         scratch = Scratch(
             fbuf=np.zeros((n_chunks, buf_n, 3)), tqbuf=np.zeros((n_chunks, buf_n, 3)),
             fsbuf=np.zeros((n_chunks, buf_n, 3)), acc=np.zeros((n_chunks, p.N_ACC)),
-            cnt=np.zeros((n_chunks, N_COUNTERS), np.int64), status=np.zeros(4, np.int64))
+            cnt=np.zeros((n_chunks, N_COUNTERS), np.int64), status=np.zeros(4, np.int64), sync=new_sync(),
+            team=np.zeros((n_chunks, p.N_TEAM)))
         return cls(particles=particles, pairs=Pairs(*neighbors.empty_list(n, n_chunks)), necks=necks,
                    bodies=bodies, params=Params(P=scene.P.copy(), IP=scene.IP.copy()),
                    books=Books(ledger=np.zeros(p.N_LEDGER), counters=np.zeros(N_COUNTERS, np.int64)),

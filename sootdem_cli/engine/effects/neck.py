@@ -145,18 +145,22 @@ def neck_energies(particles, necks, params):
 @njit(**KERNEL)
 def break_necks(step, x, radius, pairs, necks, params, ledger):
     """Break the necks whose strain exceeds their threshold; the pair becomes an ordinary contact pair."""
-    P = params.P
-    IP = params.IP
-    neck_ij, neck_hist, neck_alive, neck_strength = necks.ij, necks.hist, necks.alive, necks.strength
-    neck_break_step, neck_break_mode = necks.break_step, necks.break_mode
-    row_start, nbr, hist, pstate = pairs.row_start, pairs.nbr, pairs.hist, pairs.pstate
-    flags = IP[p.FLAGS]
+    return break_range(0, necks.ij.shape[0], step, x, radius, pairs.row_start, pairs.nbr, pairs.hist, pairs.pstate,
+                       necks.ij, necks.hist, necks.alive, necks.strength, necks.break_step, necks.break_mode,
+                       params.P, params.IP[p.FLAGS], ledger, p.L_FRACTURE)
+
+
+@njit(**KERNEL, inline="always")
+def break_range(k0, k1, step, x, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive, neck_strength,
+                neck_break_step, neck_break_mode, P, flags, energy, slot):
+    """break_necks on necks k0..k1-1 (a thread's share, loop.team_steps: each neck owns its pair's slot, so
+    the shares touch disjoint memory); their fracture energy is added to energy[slot]. Returns how many broke."""
     by_psi = (flags & p.BREAK_PSI) != 0
     by_strength = (flags & p.BREAK_STRENGTH) != 0
     # The criteria compare factor * k xi^2: the true energy (factor 1/2) or the reference's measure (factor 1).
     scale = 2.0 * P[p.BREAK_ENERGY_FACTOR]
     n_broken = 0
-    for k in range(neck_ij.shape[0]):
+    for k in range(k0, k1):
         if not neck_alive[k]:
             continue
         i = neck_ij[k, 0]
@@ -181,7 +185,7 @@ def break_necks(step, x, radius, pairs, necks, params, ledger):
         if mode == 0:
             continue
         # The stored elastic energy of a broken neck is the fracture energy.
-        ledger[p.L_FRACTURE] += true_n + true_t + true_r + true_o
+        energy[slot] += true_n + true_t + true_r + true_o
         neck_alive[k] = 0
         neck_break_step[k] = step
         neck_break_mode[k] = mode
