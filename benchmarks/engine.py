@@ -118,10 +118,21 @@ def main():
     print(f"  target: >= {TARGET / 1e6:.1f} M particle-steps/s on 2 cores (10x the C++ reference's "
           f"{REFERENCE['2 threads'] / 1e6:.2f} M on 2 threads)")
     scene = restructure_scene(example_aggregate())
+    exact = {}
     for threads, label in ((1, "1 thread"), (2, "2 threads")):
         rate, sim = throughput(scene, threads)
+        exact[threads] = rate
         print(f"  exact, {label:<10} {rate / 1e6:7.2f} M particle-steps/s   (C++ reference {REFERENCE[label] / 1e6:.2f} M: "
               f"x{rate / REFERENCE[label]:.1f}; the engine ran {sim.threads} thread(s)); {rate / TARGET:.2f} of the target")
+    speedup = exact[2] / exact[1]
+    print(f"  2 threads / 1 thread, back to back: {speedup:.2f}x (target >= 1.6x: "
+          f"{'met' if speedup >= 1.6 else 'missed'}; load average {os.getloadavg()[0]:.2f})")
+    print("\n# one or two threads by scene size (sets simulation.PARALLEL_MIN_PARTICLES): exact restructuring physics")
+    for n in (20, 50, 100, 150, 300, 1000):
+        sub = restructure_scene(big_aggregate(n)) if n != 150 else scene
+        rates = [throughput(sub, threads, seconds=1.0)[0] for threads in (1, 2)]
+        print(f"  N = {n:>5}: 1 thread {rates[0] / 1e6:6.2f} M, 2 threads {rates[1] / 1e6:6.2f} M particle-steps/s "
+              f"({rates[1] / rates[0]:.2f}x)", flush=True)
     print("  opt-in approximations (same physics, error measured by `sootdem study`; 2 threads allowed):")
     for k, table in ((1, 65536), (5, 0), (10, 0), (20, 0), (10, 65536)):
         rate, sim = throughput(restructure_scene(example_aggregate(), tables=options_tables(k, table)), 2)

@@ -11,7 +11,8 @@ hemisphere, the wetted substrate, breaking thresholds, the published physics, th
 guarded by their packed parameters and positions (tests/data/golden/scenes.npz).
 
 The golden files were recorded from commit 8508e5c's code, on the 2-core x86-64 VM the project is developed
-on, with one thread (every scene here is below the parallel threshold). numba compiles without fast-math, so the
+on, with one thread (run.threads = 1 below: the serial loop's arithmetic; tests/test_threads.py holds the
+threaded loop to it). numba compiles without fast-math, so the
 results hold across x86-64 CPUs; a different libm or numpy build may still move a last bit, in which case the
 recording (not the code under test) has to be redone from the unchanged code:
 
@@ -37,13 +38,13 @@ GOLDEN = Path(__file__).resolve().parent / "data" / "golden"
 # deck -> the --set overrides that shorten it to seconds (a few thousand steps; the deposit and AFM runs are
 # long enough for the aggregate to touch the substrate, the deform run for the load to be applied).
 SHORTENED: dict[str, dict] = {
-    "neck_example": {},
-    "generate_tunable_example": {},
-    "generate_example": {"run.t_tot": 3e-9, "run.n_dumps": 5},
-    "deposit_example": {"run.t_tot": 4e-9, "run.n_dumps": 5},
-    "afm_example": {"run.t_tot": 6e-9, "run.n_dumps": 5, "tip.n_force_pts": 100},
-    "deform_example": {"run.t_tot": 4e-10, "run.n_dumps": 4, "deform.relax_time": 1e-10},
-    "restructure_example": {"run.t_tot": 2e-10, "run.n_dumps": 4},
+    "neck_example": {"run.threads": 1},
+    "generate_tunable_example": {"run.threads": 1},
+    "generate_example": {"run.threads": 1, "run.t_tot": 3e-9, "run.n_dumps": 5},
+    "deposit_example": {"run.threads": 1, "run.t_tot": 4e-9, "run.n_dumps": 5},
+    "afm_example": {"run.threads": 1, "run.t_tot": 6e-9, "run.n_dumps": 5, "tip.n_force_pts": 100},
+    "deform_example": {"run.threads": 1, "run.t_tot": 4e-10, "run.n_dumps": 4, "deform.relax_time": 1e-10},
+    "restructure_example": {"run.threads": 1, "run.t_tot": 2e-10, "run.n_dumps": 4},
 }
 
 # The summary's entries that are results of the physics (the rest are wall times, paths, versions).

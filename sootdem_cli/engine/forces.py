@@ -305,7 +305,7 @@ def forces_serial(particles, pairs, necks, bodies, params, scratch, vp, wp, t, d
         sphere = sphere_geometry(x, P, IP, t) if (flags & p.EFF_SPHERE) != 0 else _NO_SPHERE
         unary_range(0, n, x, v, w, vp, wp, radius, bodies, params, sphere, dt, soft_weight, f, fs, tq, acc0, cnt0)
     if (flags & p.EFF_APPLIED) != 0:
-        applied_force(0, n, x, vp, P, IP, f, acc0, cnt0)
+        applied_force(x, vp, P, IP, f, acc0, cnt0)
     if (flags & FIELD_BITS) != 0:
         field_forces(0, n, x, radius, P, flags, f, cnt0)
     add_soft_forces(0, n, soft_weight, f, fs)
@@ -313,9 +313,10 @@ def forces_serial(particles, pairs, necks, bodies, params, scratch, vp, wp, t, d
 
 @njit(**KERNEL, inline="always")
 def pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, chunk_rows, neck_ij, neck_hist, neck_alive,
-               neck_chunks, P, flags, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt):
+               neck_chunks, P, IP, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt):
     """The first phase of a threaded evaluation: chunk c's pairs and necks into its own force buffers (no
     two chunks write one buffer), its accumulators and counters reset first."""
+    flags = IP[p.FLAGS]
     fb = fbuf[c]
     tb = tqbuf[c]
     fb[:, :] = 0.0
@@ -329,6 +330,9 @@ def pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, chunk_r
     if (flags & p.EFF_NECK) != 0:
         neck_range(neck_chunks[c], neck_chunks[c + 1], x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P,
                    flags, dt, fb, tb, acc[c], cnt[c])
+    if c == 0 and (flags & p.EFF_APPLIED) != 0:
+        # Two primaries that may lie in two chunks' ranges: into the first chunk's buffer instead.
+        applied_force(x, vp, P, IP, fb, acc[c], cnt[c])
 
 
 @njit(**KERNEL, inline="always")
@@ -363,8 +367,6 @@ def primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, bodies, params, t, dt, 
         sphere = sphere_geometry(x, P, IP, t) if (flags & p.EFF_SPHERE) != 0 else _NO_SPHERE
         unary_range(lo, hi, x, v, w, vp, wp, radius, bodies, params, sphere, dt, soft_weight, f, fs, tq, acc[c],
                     cnt[c])
-    if (flags & p.EFF_APPLIED) != 0:
-        applied_force(lo, hi, x, vp, P, IP, f, acc[c], cnt[c])
     if (flags & FIELD_BITS) != 0:
         field_forces(lo, hi, x, radius, P, flags, f, cnt[c])
     add_soft_forces(lo, hi, soft_weight, f, fs)
@@ -381,11 +383,11 @@ def forces_parallel(particles, pairs, necks, bodies, params, scratch, vp, wp, t,
     neck_ij, neck_hist, neck_alive, neck_chunks = necks.ij, necks.hist, necks.alive, necks.chunks
     fbuf, tqbuf, fsbuf, acc, cnt = scratch.fbuf, scratch.tqbuf, scratch.fsbuf, scratch.acc, scratch.cnt
     P = params.P
-    flags = params.IP[p.FLAGS]
+    IP = params.IP
     n_chunks = fbuf.shape[0]
     for c in prange(n_chunks):
         pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, chunk_rows, neck_ij, neck_hist,
-                   neck_alive, neck_chunks, P, flags, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt)
+                   neck_alive, neck_chunks, P, IP, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt)
     for c in prange(n_chunks):
         primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, bodies, params, t, dt, soft_weight, fbuf, tqbuf, fsbuf,
                       acc, cnt)

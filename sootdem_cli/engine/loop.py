@@ -432,7 +432,7 @@ def team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, par
                         break
                 drift = True
                 pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, chunk_rows, neck_ij, neck_hist,
-                           neck_alive, neck_chunks, P, flags, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt)
+                           neck_alive, neck_chunks, P, IP, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt)
                 barrier(sync, n_threads)
                 primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, bodies, params, t_new, dt, soft_weight, fbuf,
                               tqbuf, fsbuf, acc, cnt)
@@ -483,7 +483,7 @@ def team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, par
                     # keeps the accumulators until thread 0 has booked them.
                     barrier(sync, n_threads)
                     pair_phase(c, x, v, w, v, w, radius, row_start, nbr, hist, pstate, chunk_rows, neck_ij,
-                               neck_hist, neck_alive, neck_chunks, P, flags, 0.0, soft_weight, fbuf, tqbuf, fsbuf, acc,
+                               neck_hist, neck_alive, neck_chunks, P, IP, 0.0, soft_weight, fbuf, tqbuf, fsbuf, acc,
                                cnt)
                     barrier(sync, n_threads)
                     primary_phase(c, x, v, w, v, w, radius, f, fs, tq, bodies, params, t_new, 0.0, soft_weight, fbuf,

@@ -22,15 +22,10 @@ def place(P, IP, force: float, i: int, j: int) -> None:
 
 
 @njit(**KERNEL)
-def applied_force(lo, hi, x, vp, P, IP, f, acc, cnt):
-    """Constant force pushing two chosen primaries apart along their line of centres (model.md §9.5), on
-    those of the two among primaries lo..hi-1 (the work and the count go with the first)."""
+def applied_force(x, vp, P, IP, f, acc, cnt):
+    """Constant force pushing two chosen primaries apart along their line of centres (model.md §9.5)."""
     i = IP[p.APPLIED_I]
     j = IP[p.APPLIED_J]
-    has_i = lo <= i < hi
-    has_j = lo <= j < hi
-    if not (has_i or has_j):
-        return
     dx = x[i, 0] - x[j, 0]
     dy = x[i, 1] - x[j, 1]
     dz = x[i, 2] - x[j, 2]
@@ -38,13 +33,11 @@ def applied_force(lo, hi, x, vp, P, IP, f, acc, cnt):
     if d == 0.0:
         return
     F = P[p.APPLIED_F] / d
-    if has_i:
-        f[i, 0] += F * dx
-        f[i, 1] += F * dy
-        f[i, 2] += F * dz
-        acc[p.A_WORK] += F * (dx * (vp[i, 0] - vp[j, 0]) + dy * (vp[i, 1] - vp[j, 1]) + dz * (vp[i, 2] - vp[j, 2]))
-        cnt[p.C_APPLIED] += 1
-    if has_j:
-        f[j, 0] -= F * dx
-        f[j, 1] -= F * dy
-        f[j, 2] -= F * dz
+    f[i, 0] += F * dx
+    f[i, 1] += F * dy
+    f[i, 2] += F * dz
+    f[j, 0] -= F * dx
+    f[j, 1] -= F * dy
+    f[j, 2] -= F * dz
+    acc[p.A_WORK] += F * (dx * (vp[i, 0] - vp[j, 0]) + dy * (vp[i, 1] - vp[j, 1]) + dz * (vp[i, 2] - vp[j, 2]))
+    cnt[p.C_APPLIED] += 1

@@ -1,0 +1,143 @@
+"""The persistent parallel region of the time loop (loop.team_steps): the same physics as the serial loop on
+every branch of a step, reproducible bit for bit, and a fallback to one thread when its threads do not run
+together."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numba
+import numpy as np
+import pytest
+
+from sootdem_cli.engine import params as p
+from sootdem_cli.engine.simulation import Simulation
+from sootdem_cli.engine.sync import SYNC_VERDICT, VERDICT_ALONE
+from sootdem_cli.io.aggregates import read_aggregate
+from sootdem_cli.scene.build import make_scene
+from sootdem_cli.scene.geometry import tip_triangles
+from sootdem_cli.scene.necks import insert_necks
+
+R = 14e-9
+AGGREGATE = Path(__file__).resolve().parents[1] / "inputs/data/example_aggregate_150.txt"
+
+pytestmark = pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="one thread available: no region")
+
+
+def aggregate():
+    x = read_aggregate(AGGREGATE, "mackowski", r_part=R).positions
+    return x, insert_necks(x, np.full(len(x), R), 1e-9).necks
+
+
+def afm_scene(record_capacity=10_000):
+    """An AFM-like press: the tip comes down on the aggregate resting on a substrate, and pulls back; necks
+    break (low per-mode thresholds), the soft forces are impulses every 3rd step, the force curve is recorded."""
+    x, necks = aggregate()
+    x = x - [0.0, 0.0, x[:, 2].min() - R]
+    apex = [x[np.argmax(x[:, 2]), 0], x[np.argmax(x[:, 2]), 1], x[:, 2].max() + R + 1e-9]
+    side = 20 * R
+    tri = np.array([[[-side, -side, 0.0], [side, -side, 0.0], [side, side, 0.0]],
+                    [[side, side, 0.0], [-side, side, 0.0], [-side, -side, 0.0]]])
+    tables = {"run": {"dt": 5e-14, "soft_interval": 3}, "contact": {}, "vdw": {},
+              "neck": {"psi_n": 1e-19, "psi_t": 1e-19, "psi_r": 1e-18, "psi_o": 1e-18},
+              "substrate": {}, "tip": {"v_afm": 20.0, "t_reversal": 1.5e-10}}
+    return make_scene(tables, x, necks=necks, substrate_tris=tri, tip_tris=tip_triangles(apex, R),
+                      tip_apex_z=apex[2], record_period=7, record_capacity=record_capacity)
+
+
+def restructure_scene():
+    """The restructuring physics with the effects the AFM scene lacks: the coating pair law, the anchor (a field
+    effect), the applied load and box walls close enough to be hit."""
+    x, necks = aggregate()
+    rng = np.random.default_rng(5)
+    tables = {"run": {"dt": 5e-14}, "contact": {}, "neck": {}, "vdw": {},
+              "coating": {"f_coat_max": 1e-11, "f_coat_cutoff": 56e-9, "f_coat_drop_rate": 178571429.0},
+              "anchor": {"primary": 0, "k": 0.05, "point_z": 2e-9}}
+    x = x - x.mean(0)
+    box = 2.0 * (np.abs(x).max() + R) + 2e-10
+    v = rng.normal(0.0, 2.0, x.shape)
+    outer, axis = np.unravel_index(np.argmax(np.abs(x)), x.shape)
+    v[outer, axis] = 20.0 * np.sign(x[outer, axis])  # towards the wall it is nearest
+    return make_scene(tables, x, v=v, necks=necks[::2], box=box, applied_load=(2e-9, 3, 97))
+
+
+def run(scene, threads, steps, chunk):
+    sim = Simulation(scene, threads=threads)
+    if scene.IP[p.APPLIED_I] != scene.IP[p.APPLIED_J]:
+        sim.switch_on(p.EFF_APPLIED)
+    done = []
+    for _ in range(steps // chunk):
+        done.append(sim.run(chunk))
+    return sim, done
+
+
+def assert_same_physics(serial, team, x0):
+    """Counters (every kernel call) equal; the state equal up to the round-off of the force sums, which add the
+    threads' buffers in another order than the serial loop adds the pairs."""
+    assert serial.counters() == team.counters()
+    scale = np.abs(serial.state.particles.x - x0).max()
+    assert scale > 1e-12
+    assert np.abs(serial.state.particles.x - team.state.particles.x).max() < 1e-9 * scale
+    assert np.abs(serial.state.particles.v - team.state.particles.v).max() < 1e-9 * np.abs(
+        serial.state.particles.v).max()
+    e1, e2 = serial.energies(), team.energies()
+    for name in e1:
+        assert e2[name] == pytest.approx(e1[name], rel=1e-9, abs=1e-12 * abs(e1["kinetic"]) + 1e-30), name
+
+
+def test_region_follows_the_serial_loop_through_contacts_breaking_and_the_tip():
+    scene = afm_scene()
+    serial, _ = run(scene, 1, 6000, 1500)
+    team, _ = run(scene, 2, 6000, 1500)
+    assert team.use_parallel and not serial.use_parallel
+    c = serial.counters()
+    assert c["necks_broken"] > 0 and c["tip"] > 0 and c["substrate"] > 0 and c["neighbor_rebuilds"] > 0
+    assert_same_physics(serial, team, scene.x)
+    np.testing.assert_array_equal(serial.state.necks.alive, team.state.necks.alive)
+    np.testing.assert_array_equal(serial.state.necks.break_step, team.state.necks.break_step)
+    np.testing.assert_allclose(team.force_record(), serial.force_record(), rtol=1e-9, atol=1e-9 * np.abs(
+        serial.force_record()[:, 2]).max())
+
+
+def test_region_stops_where_the_serial_loop_stops_when_the_force_record_is_full():
+    scene = afm_scene(record_capacity=40)
+    serial, done_serial = run(scene, 1, 600, 200)
+    team, done_team = run(scene, 2, 600, 200)
+    assert done_serial == done_team and done_serial[0] == 200 and done_serial[1] < 200
+    assert len(team.force_record()) == 40
+    assert_same_physics(serial, team, scene.x)
+
+
+def test_region_follows_the_serial_loop_with_the_coating_anchor_load_and_walls():
+    scene = restructure_scene()
+    serial, _ = run(scene, 1, 3000, 1000)
+    team, _ = run(scene, 2, 3000, 1000)
+    c = serial.counters()
+    assert c["walls"] > 0 and c["anchor"] == 3001 and c["applied_force"] > 0 and c["coating_pair"] > 0
+    assert_same_physics(serial, team, scene.x)
+
+
+def test_region_is_reproducible_bit_for_bit():
+    """Every buffer has one writer and the sums run in thread order: the threads' timing changes nothing."""
+    scene = afm_scene()
+    first, _ = run(scene, 2, 3000, 1000)
+    second, _ = run(scene, 2, 3000, 1000)
+    for name, array in first.state.arrays().items():
+        np.testing.assert_array_equal(array, second.state.arrays()[name], err_msg=name)
+
+
+def test_region_falls_back_to_one_thread_when_its_threads_do_not_run_together():
+    """With one numba thread the region's two iterations run one after the other: the first would wait at its
+    first barrier for ever. The handshake sees that, the steps run on one thread, and the run stays there."""
+    scene = restructure_scene()
+    serial, _ = run(scene, 1, 400, 200)
+    sim = Simulation(scene, threads=2)
+    sim.switch_on(p.EFF_APPLIED)
+    try:
+        numba.set_num_threads(1)
+        assert sim.run(200) == 200
+    finally:
+        numba.set_num_threads(2)
+    assert not sim.use_parallel and sim.state.scratch.sync[SYNC_VERDICT] == VERDICT_ALONE
+    assert sim.run(200) == 200
+    assert_same_physics(serial, sim, scene.x)
