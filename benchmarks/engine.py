@@ -77,6 +77,13 @@ def throughput(scene, threads, seconds=2.0):
     return scene.n * steps / wall, sim
 
 
+def team_share(sim) -> str:
+    """Which executor ran a split state's steps (simulation.ExecutorChoice): the persistent region or one thread."""
+    steps = sim.executors.steps
+    total = steps[True] + steps[False]
+    return f", {100 * steps[True] / total:.0f} % of the steps on the team" if sim.threads > 1 and total else ""
+
+
 def compile_times():
     """Cold and cached start-up: a fresh process runs a 2-particle scene (cold uses an empty cache dir)."""
     code = ("import time; t=time.perf_counter(); import numpy as np;"
@@ -123,7 +130,8 @@ def main():
         rate, sim = throughput(scene, threads)
         exact[threads] = rate
         print(f"  exact, {label:<10} {rate / 1e6:7.2f} M particle-steps/s   (C++ reference {REFERENCE[label] / 1e6:.2f} M: "
-              f"x{rate / REFERENCE[label]:.1f}; the engine ran {sim.threads} thread(s)); {rate / TARGET:.2f} of the target")
+              f"x{rate / REFERENCE[label]:.1f}; the engine ran {sim.threads} thread(s){team_share(sim)}); "
+              f"{rate / TARGET:.2f} of the target")
     speedup = exact[2] / exact[1]
     print(f"  2 threads / 1 thread, back to back: {speedup:.2f}x (target >= 1.6x: "
           f"{'met' if speedup >= 1.6 else 'missed'}; load average {os.getloadavg()[0]:.2f})")

@@ -18,7 +18,7 @@ _NAMED: dict[str, str] = {
     "time": "s", "rg_centres": "m", "rg_spheres": "m", "coordination_gap": "m", "bbox_min": "m", "bbox_max": "m",
     "bbox_extent": "m", "n": "", "df": "", "k0": "", "coordination": "", "n_necks": "", "neck_fraction": "",
     # summary
-    "dt": "s", "t_end": "s", "n_particles": "", "n_steps": "", "steps_done": "", "threads": "",
+    "dt": "s", "t_end": "s", "n_particles": "", "n_steps": "", "steps_done": "", "threads": "", "steps_on_team": "",
     "particle_steps_per_s": "s-1", "memory_bytes_per_particle": "B", "rng_seed": "",
     # morphology dicts
     "radius_of_gyration": "m", "coordination_number": "", "neck_count": "", "n_clusters": "", "largest_cluster": "",

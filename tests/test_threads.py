@@ -12,7 +12,6 @@ import pytest
 
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.simulation import Simulation
-from sootdem_cli.engine.sync import SYNC_VERDICT, VERDICT_ALONE
 from sootdem_cli.io.aggregates import read_aggregate
 from sootdem_cli.scene.build import make_scene
 from sootdem_cli.scene.geometry import tip_triangles
@@ -89,7 +88,7 @@ def test_region_follows_the_serial_loop_through_contacts_breaking_and_the_tip():
     scene = afm_scene()
     serial, _ = run(scene, 1, 6000, 1500)
     team, _ = run(scene, 2, 6000, 1500)
-    assert team.use_parallel and not serial.use_parallel
+    assert team.use_parallel and not serial.use_parallel and team.executors.steps[True] > 0
     c = serial.counters()
     assert c["necks_broken"] > 0 and c["tip"] > 0 and c["substrate"] > 0 and c["neighbor_rebuilds"] > 0
     assert_same_physics(serial, team, scene.x)
@@ -126,18 +125,33 @@ def test_region_is_reproducible_bit_for_bit():
         np.testing.assert_array_equal(array, second.state.arrays()[name], err_msg=name)
 
 
+def test_one_thread_runs_the_chunks_with_the_regions_arithmetic():
+    """A state split into two chunks gives the same bits on the team (the region, two threads) and on one
+    thread running the chunks one after the other, which the run switches to when the team is slower (a
+    busy core); so the switch never changes a result."""
+    scene = afm_scene()
+    team, _ = run(scene, 2, 3000, 1000)
+    alone = Simulation(scene, threads=2)
+    for _ in range(3):
+        alone._advance_on(1000, team=False)
+    assert team.executors.steps[True] > 0 and alone.counters()["necks_broken"] > 0
+    for name, array in team.state.arrays().items():
+        np.testing.assert_array_equal(array, alone.state.arrays()[name], err_msg=name)
+
+
 def test_region_falls_back_to_one_thread_when_its_threads_do_not_run_together():
     """With one numba thread the region's two iterations run one after the other: the first would wait at its
-    first barrier for ever. The handshake sees that, the steps run on one thread, and the run stays there."""
+    first barrier for ever. The handshake sees that and the steps run on this thread, with the same bits."""
     scene = restructure_scene()
-    serial, _ = run(scene, 1, 400, 200)
+    team, _ = run(scene, 2, 400, 200)
     sim = Simulation(scene, threads=2)
     sim.switch_on(p.EFF_APPLIED)
     try:
         numba.set_num_threads(1)
-        assert sim.run(200) == 200
+        assert sim._advance_on(200, team=True) == 200
     finally:
         numba.set_num_threads(2)
-    assert not sim.use_parallel and sim.state.scratch.sync[SYNC_VERDICT] == VERDICT_ALONE
+    assert sim.team_alone()
     assert sim.run(200) == 200
-    assert_same_physics(serial, sim, scene.x)
+    for name, array in team.state.arrays().items():
+        np.testing.assert_array_equal(array, sim.state.arrays()[name], err_msg=name)

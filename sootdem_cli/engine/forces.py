@@ -263,12 +263,6 @@ def field_forces(lo, hi, x, radius, P, flags, f, cnt):
 
 
 @njit(**KERNEL, inline="always")
-def primary_range(n, c, n_chunks):
-    """Primaries lo..hi-1 of chunk c when n primaries are split into n_chunks equal ranges."""
-    return (n * c) // n_chunks, (n * (c + 1)) // n_chunks
-
-
-@njit(**KERNEL, inline="always")
 def add_soft_forces(lo, hi, soft_weight, f, fs):
     """The soft forces join the total as an impulse of weight ``soft_weight`` (0: this step has none)."""
     if soft_weight != 0.0:
@@ -336,18 +330,20 @@ def pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, chunk_r
 
 
 @njit(**KERNEL, inline="always")
-def primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, bodies, params, t, dt, soft_weight, fbuf, tqbuf, fsbuf, acc,
-                  cnt):
+def primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, chunk_rows, bodies, params, t, dt, soft_weight, fbuf, tqbuf,
+                  fsbuf, acc, cnt):
     """The second phase, once every chunk's first phase is done: the buffers summed into the forces of chunk
-    c's primaries (a range of primary indices, primary_range), and the effects that act on each primary
-    alone, in the serial path's order."""
+    c's primaries, and the effects that act on each primary alone, in the serial path's order. A chunk's
+    primaries are the rows of its pairs (Pairs.chunk_rows), so its pair forces and its integration touch the
+    same primaries: fewer cache lines cross from one core to the other (the 150-primary restructuring scene
+    ran 1.53x one thread this way, 1.26x with ranges of equal primary counts; cycle counts, 2026-12-18)."""
     P = params.P
     IP = params.IP
     flags = IP[p.FLAGS]
-    n = x.shape[0]
     n_chunks = fbuf.shape[0]
     soft = soft_weight != 0.0
-    lo, hi = primary_range(n, c, n_chunks)
+    lo = chunk_rows[c]
+    hi = chunk_rows[c + 1]
     for i in range(lo, hi):
         for d in range(3):
             sf = 0.0
@@ -375,7 +371,8 @@ def primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, bodies, params, t, dt, 
 @njit(**KERNEL, parallel=True)
 def forces_parallel(particles, pairs, necks, bodies, params, scratch, vp, wp, t, dt, soft_weight):
     """forces_serial split into chunks, each with its own force buffers, summed afterwards: the two phases
-    as two parallel loops (the time loop runs them inside one region instead, loop.team_steps)."""
+    as two parallel loops (the time loop runs them inside one region instead, loop.team_steps). With one numba
+    thread the chunks run one after the other, with the same arithmetic."""
     # The parallel regions capture arrays, not records: unpacked once here.
     x, v, w, radius, f, fs, tq = particles.x, particles.v, particles.w, particles.radius, particles.f, particles.fs, \
         particles.tq
@@ -389,5 +386,5 @@ def forces_parallel(particles, pairs, necks, bodies, params, scratch, vp, wp, t,
         pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, chunk_rows, neck_ij, neck_hist,
                    neck_alive, neck_chunks, P, IP, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt)
     for c in prange(n_chunks):
-        primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, bodies, params, t, dt, soft_weight, fbuf, tqbuf, fsbuf,
-                      acc, cnt)
+        primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, chunk_rows, bodies, params, t, dt, soft_weight, fbuf,
+                      tqbuf, fsbuf, acc, cnt)

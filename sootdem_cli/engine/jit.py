@@ -12,3 +12,9 @@
 """
 
 KERNEL = {"cache": True, "error_model": "numpy", "fastmath": {"contract"}}
+
+# The books of a step (ledger, counters, the tip's filter and force record), compiled on their own without
+# contraction and never inlined by numba: whether a * b + c is fused depends on the code around it, and the
+# books are written from two executors (the serial loop and the threads of loop.team_steps) that must give
+# the same bits; fused there, the ledger differed in its last bit between them. Once a step, so speed is moot.
+BOOKS = {"cache": True, "error_model": "numpy"}

@@ -18,10 +18,10 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from sootdem_cli.engine.jit import KERNEL
+from sootdem_cli.engine.jit import BOOKS, KERNEL
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.effects.neck import break_necks, break_range
-from sootdem_cli.engine.forces import forces_parallel, forces_serial, pair_phase, primary_phase, primary_range
+from sootdem_cli.engine.forces import forces_parallel, forces_serial, pair_phase, primary_phase
 from sootdem_cli.engine.kernels.pair import log_cosh
 from sootdem_cli.engine.neighbors import build
 from sootdem_cli.engine.records import Pairs
@@ -96,7 +96,7 @@ def step_forces(use_parallel, particles, pairs, necks, bodies, params, books, sc
     return body_overlap(scratch.acc)
 
 
-@njit(**KERNEL, inline="always")
+@njit(**BOOKS)
 def book_evaluation(acc, cnt, ledger, counters, tip_state, P, soft_weight, weight):
     """Every chunk's accumulators and counters of an evaluation into the ledger, the counters and the tip's force.
 
@@ -112,7 +112,6 @@ def book_evaluation(acc, cnt, ledger, counters, tip_state, P, soft_weight, weigh
     for c in range(acc.shape[0]):
         damping += acc[c, p.A_DAMP]
         ledger[p.L_FRICTION] += acc[c, p.A_FRIC]
-        ledger[p.L_FRACTURE] += acc[c, p.A_FRACTURE]
         work += acc[c, p.A_WORK]
         tip_work += acc[c, p.A_TIP_WORK]
         tip_fz += acc[c, p.A_TIP_FZ]
@@ -132,6 +131,26 @@ def book_evaluation(acc, cnt, ledger, counters, tip_state, P, soft_weight, weigh
     if soft_weight != 0.0:
         tip_state[p.TS_SOFT_FZ] = tip_soft_fz
     tip_state[p.TS_F_RAW] = -(tip_fz + tip_state[p.TS_SOFT_FZ])
+
+
+@njit(**KERNEL, inline="always")
+def break_chunks(step, x, radius, pairs, necks, params, acc, ledger):
+    """break_necks chunk by chunk, each chunk's fracture energy summed in its accumulator and then booked in
+    chunk order: team_steps' arithmetic on one thread. Returns how many necks broke."""
+    n_broken = 0
+    for c in range(acc.shape[0]):
+        acc[c, p.A_FRACTURE] = 0.0
+        n_broken += break_range(necks.chunks[c], necks.chunks[c + 1], step, x, radius, pairs.row_start, pairs.nbr,
+                                pairs.hist, pairs.pstate, necks.ij, necks.hist, necks.alive, necks.strength,
+                                necks.break_step, necks.break_mode, params.P, params.IP[p.FLAGS], acc[c], p.A_FRACTURE)
+    book_fracture(acc, ledger)
+    return n_broken
+
+
+@njit(**KERNEL, inline="always")
+def book_fracture(acc, ledger):
+    for c in range(acc.shape[0]):
+        ledger[p.L_FRACTURE] += acc[c, p.A_FRACTURE]
 
 
 @njit(**KERNEL, inline="always")
@@ -216,7 +235,7 @@ def kick_check(lo, hi, x, v, w, f, tq, radius, inv_mass, inv_inertia, dt, use_wa
     return bad, code, walls
 
 
-@njit(**KERNEL, inline="always")
+@njit(**BOOKS)
 def filter_tip(P, tip_state, dt):
     """One step of the cantilever's second-order force filter (model.md §9.4)."""
     w_f = P[p.OMEGA_TRANS]
@@ -225,7 +244,7 @@ def filter_tip(P, tip_state, dt):
                                            - (2.0 / w_f) * tip_state[p.TS_DF_APP]) * dt
 
 
-@njit(**KERNEL, inline="always")
+@njit(**BOOKS)
 def record_tip(P, tip_state, record, record_n, t_new, record_period, dt):
     """The force curve's next row (the caller has checked that the buffer has room)."""
     k = record_n[0]
@@ -275,8 +294,10 @@ def advance(n_steps, step0, use_parallel, particles, pairs, necks, bodies, param
 
 @njit(**KERNEL)
 def serial_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, params, books, scratch):
-    """Steps status[1]..n_steps-1 of advance on one thread; the first of them without its kick, drift and
-    rebuild test unless ``drift_first`` (a region stopped after them)."""
+    """Steps status[1]..n_steps-1 of advance without the persistent region; the first of them without its kick,
+    drift and rebuild test unless ``drift_first`` (a region stopped after them). A state split into several
+    chunks (scratch's buffers) is evaluated chunk by chunk (forces.forces_parallel: in parallel regions, or
+    one chunk after the other with one numba thread), with team_steps' arithmetic bit for bit."""
     x, v, w, vp, wp, f, fs, tq = particles.x, particles.v, particles.w, particles.vp, particles.wp, particles.f, \
         particles.fs, particles.tq
     radius, inv_mass, inv_inertia, x_ref = particles.radius, particles.inv_mass, particles.inv_inertia, particles.x_ref
@@ -301,6 +322,7 @@ def serial_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, p
     box = P[p.BOX_HALF]
     n_chunks = scratch.fbuf.shape[0]
     max_speed2 = P[p.MAX_SPEED] ** 2 if P[p.MAX_SPEED] > 0.0 else np.inf
+    chunked = n_chunks > 1
     s_first = status[1]
     for s in range(s_first, n_steps):
         step = step0 + s
@@ -317,8 +339,8 @@ def serial_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, p
             if rebuild:
                 pairs = rebuild_lists(particles, pairs, necks, params, n_chunks)
                 counters[p.C_REBUILDS] += 1
-        overlap, overlap_i = step_forces(False, particles, pairs, necks, bodies, params, books, scratch, vp, wp, t_new,
-                                         dt, soft_weight, 1.0)
+        overlap, overlap_i = step_forces(chunked, particles, pairs, necks, bodies, params, books, scratch, vp, wp,
+                                         t_new, dt, soft_weight, 1.0)
         bad, code, walls = kick_check(0, n, x, v, w, f, tq, radius, inv_mass, inv_inertia, dt, use_walls, box,
                                       max_speed2)
         counters[p.C_WALLS] += walls
@@ -333,7 +355,10 @@ def serial_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, p
             status[3] = step
             return pairs
         if breaking:
-            n_broken = break_necks(step + 1, x, radius, pairs, necks, params, ledger)
+            if chunked:
+                n_broken = break_chunks(step + 1, x, radius, pairs, necks, params, scratch.acc, ledger)
+            else:
+                n_broken = break_necks(step + 1, x, radius, pairs, necks, params, ledger)
             if n_broken > 0:
                 counters[p.C_BREAKS] += n_broken
                 # The forces just computed still hold the broken necks: recompute them (at the full-step
@@ -342,7 +367,7 @@ def serial_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, p
                 old_damp = ledger[p.L_DAMPING_POWER]
                 old_work = ledger[p.L_WORK_POWER]
                 old_tip = ledger[p.L_TIP_POWER]
-                evaluate_forces(False, particles, pairs, necks, bodies, params, books, scratch, v, w, t_new, 0.0,
+                evaluate_forces(chunked, particles, pairs, necks, bodies, params, books, scratch, v, w, t_new, 0.0,
                                 soft_weight, 0.0)
                 book_power_change(ledger, old_damp, old_work, old_tip, dt)
         if use_tip:
@@ -357,7 +382,7 @@ def serial_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, p
     return pairs
 
 
-@njit(**KERNEL, inline="always")
+@njit(**BOOKS)
 def book_power_change(ledger, old_damp, old_work, old_tip, dt):
     """The half-kick still to come goes with the forces recomputed after necks broke, not with the old ones."""
     half = 0.5 * dt
@@ -390,7 +415,6 @@ def team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, par
     tip_state, record, record_n = bodies.tip_state, bodies.record, bodies.record_n
     P = params.P
     IP = params.IP
-    n = x.shape[0]
     n_threads = fbuf.shape[0]
     dt = P[p.DT]
     flags = IP[p.FLAGS]
@@ -407,7 +431,8 @@ def team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, par
     s_first = status[1]
     for c in prange(n_threads):
         if join_team(sync, n_threads):
-            lo, hi = primary_range(n, c, n_threads)
+            lo = chunk_rows[c]
+            hi = chunk_rows[c + 1]
             mine = team[c]
             s = s_first
             drift = drift_first
@@ -434,8 +459,8 @@ def team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, par
                 pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, chunk_rows, neck_ij, neck_hist,
                            neck_alive, neck_chunks, P, IP, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt)
                 barrier(sync, n_threads)
-                primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, bodies, params, t_new, dt, soft_weight, fbuf,
-                              tqbuf, fsbuf, acc, cnt)
+                primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, chunk_rows, bodies, params, t_new, dt,
+                              soft_weight, fbuf, tqbuf, fsbuf, acc, cnt)
                 bad, code, walls = kick_check(lo, hi, x, v, w, f, tq, radius, inv_mass, inv_inertia, dt, use_walls,
                                               box, max_speed2)
                 mine[p.TM_BAD] = bad
@@ -468,6 +493,7 @@ def team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, par
                     code = p.ST_CRUSHED
                 if c == 0:
                     book_evaluation(acc, cnt, ledger, counters, tip_state, P, soft_weight, 1.0)
+                    book_fracture(acc, ledger)
                     counters[p.C_WALLS] += walls
                     counters[p.C_STEPS] += 1
                     counters[p.C_BREAKS] += broken
@@ -486,8 +512,8 @@ def team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, par
                                neck_hist, neck_alive, neck_chunks, P, IP, 0.0, soft_weight, fbuf, tqbuf, fsbuf, acc,
                                cnt)
                     barrier(sync, n_threads)
-                    primary_phase(c, x, v, w, v, w, radius, f, fs, tq, bodies, params, t_new, 0.0, soft_weight, fbuf,
-                                  tqbuf, fsbuf, acc, cnt)
+                    primary_phase(c, x, v, w, v, w, radius, f, fs, tq, chunk_rows, bodies, params, t_new, 0.0,
+                                  soft_weight, fbuf, tqbuf, fsbuf, acc, cnt)
                     barrier(sync, n_threads)
                     if c == 0:
                         old_damp = ledger[p.L_DAMPING_POWER]

@@ -40,13 +40,53 @@ def choose_threads(n: int, requested: int = 0) -> int:
     return 1 if n < PARALLEL_MIN_PARTICLES else available
 
 
+class ExecutorChoice:
+    """Which executor runs the next steps of a state split into chunks: the persistent region with a thread a
+    chunk (the team, loop.team_steps) or the chunks one after the other on this thread. Both give the same
+    bits (tests/test_threads.py), so the choice changes only the speed, and a busy machine can change it: with
+    another process on one of 2 cores, the team's spin barriers wait for a descheduled thread and the
+    150-primary restructuring scene ran at 0.26x one thread (2026-12-18). The executor that was faster on the
+    last pieces runs the next piece (PIECE_S seconds of steps); every PROBE_EVERY pieces the other gets a short
+    one (PROBE_S), so that cores that become busy or free again are noticed within seconds."""
+
+    PIECE_S = 0.2
+    PROBE_S = 0.02
+    PROBE_EVERY = 8
+    FIRST_PIECE_STEPS = 200
+
+    def __init__(self):
+        self.rate: dict[bool, float | None] = {True: None, False: None}  # steps per second, by "team"
+        self.steps: dict[bool, int] = {True: 0, False: 0}
+        self._pieces = 0
+
+    def next_piece(self, remaining: int) -> tuple[bool, int]:
+        """(run on the team?, how many steps) for the next piece of ``remaining`` steps."""
+        self._pieces += 1
+        team_rate, alone_rate = self.rate[True], self.rate[False]
+        if team_rate is None or alone_rate is None:
+            team, probe = team_rate is None, team_rate is not None
+        else:
+            probe = self._pieces % self.PROBE_EVERY == 0
+            team = (team_rate >= alone_rate) != probe
+        rate = self.rate[team] or self.rate[not team]
+        steps = self.FIRST_PIECE_STEPS if rate is None else int(rate * (self.PROBE_S if probe else self.PIECE_S))
+        return team, max(1, min(remaining, steps))
+
+    def measured(self, team: bool, steps: int, seconds: float) -> None:
+        self.steps[team] += steps
+        if steps > 0 and seconds > 0.0:
+            self.rate[team] = steps / seconds
+
+
 class Simulation:
     """A scene being integrated. ``run(n)`` advances n steps; ``energies()`` gives the ledger."""
 
     def __init__(self, scene, threads: int = 0):
         self.scene = scene
         self.threads = choose_threads(scene.n, threads)
+        # The state is split into a chunk a thread; the chunks fix the arithmetic, whichever executor runs them.
         self.use_parallel = self.threads > 1
+        self.executors = ExecutorChoice()
         numba.set_num_threads(self.threads)
         self.state = EngineState.from_scene(scene, self.threads)
         self.step = 0
@@ -107,20 +147,40 @@ class Simulation:
         return time.perf_counter() - t0
 
     def _advance(self, n_steps: int) -> int:
+        if not self.use_parallel or n_steps == 0:
+            return self._advance_on(n_steps, self.use_parallel)
+        done = 0
+        while done < n_steps:
+            team, piece = self.executors.next_piece(n_steps - done)
+            t0 = time.perf_counter()
+            got = self._advance_on(piece, team)
+            self.executors.measured(team, got, time.perf_counter() - t0)
+            done += got
+            if got < piece:
+                break
+        return done
+
+    def _advance_on(self, n_steps: int, team: bool) -> int:
+        """``n_steps`` steps on the team (its threads; when they turn out not to run together advance finishes
+        on this thread, sync.VERDICT_ALONE) or on this thread."""
         s = self.state
-        s.pairs = advance(n_steps, self.step, self.use_parallel, s.particles, s.pairs, s.necks, s.bodies, s.params,
-                          s.books, s.scratch)
-        if self.use_parallel and s.scratch.sync[SYNC_VERDICT] == VERDICT_ALONE:
-            # The region's threads did not run at the same time (fewer free cores than threads, or a threading
-            # layer that ran them one after the other): advance finished the steps on one thread, and the rest
-            # of the run stays there.
-            self.use_parallel = False
+        if not team and self.threads > 1:
+            numba.set_num_threads(1)
+        try:
+            s.pairs = advance(n_steps, self.step, team, s.particles, s.pairs, s.necks, s.bodies, s.params, s.books,
+                              s.scratch)
+        finally:
+            numba.set_num_threads(self.threads)
         status = s.scratch.status
         done = int(status[1])
         self.step += done
         if status[0] in (p.ST_NONFINITE, p.ST_RUNAWAY, p.ST_CRUSHED):
             raise RunError(self.nonfinite_message(int(status[2]), int(status[3]), int(status[0])))
         return done
+
+    def team_alone(self) -> bool:
+        """Whether the last region's threads did not run at the same time (see advance)."""
+        return bool(self.state.scratch.sync[SYNC_VERDICT] == VERDICT_ALONE)
 
     def nonfinite_message(self, i: int, step: int, code: int = p.ST_NONFINITE) -> str:
         s = self.state.particles

@@ -76,7 +76,8 @@ def write_prepared(deck, outdir, agg: Aggregate, results: dict, started: float, 
     summary = {"mode": mode, "variant": deck.variant, "deck": str(deck.path), "n_particles": agg.n, "n_steps": 0,
                "steps_done": 0, "dt": deck.get("run", "dt"), "t_end": 0.0, "status": "completed",
                "stop_reason": None, "message": "", "wall_time_s": wall, "particle_steps_per_s": None,
-               "threads": 1, "active_effects": [], "counters": {}, "energies": {}, "energy_balance_error": None,
+               "threads": 1, "steps_on_team": 0, "active_effects": [], "counters": {}, "energies": {},
+               "energy_balance_error": None,
                "results": results, "outputs": outputs, "deck_sha256": deck_digest(deck.to_toml()),
                "sootdem_version": __version__, "rng_seed": seed}
     summary = with_units(jsonable(summary))
