@@ -1,8 +1,9 @@
 """Force evaluation: every active effect of a scene, accumulated into force and torque arrays.
 
-Pair and neck work is split into chunks; each chunk writes its own force buffer (no races, no atomics)
-and the buffers are summed afterwards (the STUMPY pattern). The serial path uses one chunk and writes
-straight into the output, so small systems never pay for starting a parallel region.
+Pair and neck work is split into chunks, one per thread; each chunk writes its own force buffer (no races,
+no atomics) and the buffers are summed afterwards (the STUMPY pattern): pair_phase and primary_phase, which
+the threads of loop.team_steps run between barriers and forces_chunked runs one chunk after the other. A
+state of one chunk (one thread) uses forces_serial, which writes straight into the output.
 Effects whose bit is not set in IP[FLAGS] are never evaluated; ``cnt`` counts every kernel call.
 """
 
@@ -11,7 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import literal_unroll, njit, prange
+from numba import literal_unroll, njit
 
 from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.engine import params as p
@@ -368,23 +369,17 @@ def primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, chunk_rows, bodies, par
     add_soft_forces(lo, hi, soft_weight, f, fs)
 
 
-@njit(**KERNEL, parallel=True)
-def forces_parallel(particles, pairs, necks, bodies, params, scratch, vp, wp, t, dt, soft_weight):
-    """forces_serial split into chunks, each with its own force buffers, summed afterwards: the two phases
-    as two parallel loops (the time loop runs them inside one region instead, loop.team_steps). With one numba
-    thread the chunks run one after the other, with the same arithmetic."""
-    # The parallel regions capture arrays, not records: unpacked once here.
+@njit(**KERNEL, inline="always")
+def forces_chunked(particles, pairs, necks, bodies, params, scratch, vp, wp, t, dt, soft_weight):
+    """forces_serial on a state split into chunks (one per thread of loop.team_steps), the chunks evaluated one
+    after the other: the two phases that the region's threads run between barriers, with their arithmetic."""
     x, v, w, radius, f, fs, tq = particles.x, particles.v, particles.w, particles.radius, particles.f, particles.fs, \
         particles.tq
     row_start, nbr, hist, pstate, chunk_rows = pairs
-    neck_ij, neck_hist, neck_alive, neck_chunks = necks.ij, necks.hist, necks.alive, necks.chunks
     fbuf, tqbuf, fsbuf, acc, cnt = scratch.fbuf, scratch.tqbuf, scratch.fsbuf, scratch.acc, scratch.cnt
-    P = params.P
-    IP = params.IP
-    n_chunks = fbuf.shape[0]
-    for c in prange(n_chunks):
-        pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, chunk_rows, neck_ij, neck_hist,
-                   neck_alive, neck_chunks, P, IP, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt)
-    for c in prange(n_chunks):
+    for c in range(fbuf.shape[0]):
+        pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, chunk_rows, necks.ij, necks.hist,
+                   necks.alive, necks.chunks, params.P, params.IP, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt)
+    for c in range(fbuf.shape[0]):
         primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, chunk_rows, bodies, params, t, dt, soft_weight, fbuf,
                       tqbuf, fsbuf, acc, cnt)

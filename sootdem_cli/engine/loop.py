@@ -21,7 +21,7 @@ from numba import njit, prange
 from sootdem_cli.engine.jit import BOOKS, KERNEL
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.effects.neck import break_necks, break_range
-from sootdem_cli.engine.forces import forces_parallel, forces_serial, pair_phase, primary_phase
+from sootdem_cli.engine.forces import forces_chunked, forces_serial, pair_phase, primary_phase
 from sootdem_cli.engine.kernels.pair import log_cosh
 from sootdem_cli.engine.neighbors import build
 from sootdem_cli.engine.records import Pairs
@@ -79,16 +79,16 @@ def soft_weight_at(step, interval):
 
 
 @njit(**KERNEL, inline="always")
-def step_forces(use_parallel, particles, pairs, necks, bodies, params, books, scratch, vp, wp, t, dt, soft_weight,
-                weight):
-    """Forces at the current state, the dashpots seeing the velocities vp, wp; ``dt`` advances the springs
+def step_forces(chunked, particles, pairs, necks, bodies, params, books, scratch, vp, wp, t, dt, soft_weight, weight):
+    """Forces at the current state (``chunked``: of a state split into chunks, forces.forces_chunked), the
+    dashpots seeing the velocities vp, wp; ``dt`` advances the springs
     (0 for the evaluation before the first step), ``soft_weight`` multiplies the soft pair forces (see
     soft_weight_at). Inlined into the time loop (forces.forces_serial says why); ``evaluate_forces`` is the
     same as a compiled call. Returns the largest overlap with a rigid body (relative) and its primary."""
     scratch.acc[:, :] = 0.0
     scratch.cnt[:, :] = 0
-    if use_parallel:
-        forces_parallel(particles, pairs, necks, bodies, params, scratch, vp, wp, t, dt, soft_weight)
+    if chunked:
+        forces_chunked(particles, pairs, necks, bodies, params, scratch, vp, wp, t, dt, soft_weight)
     else:
         forces_serial(particles, pairs, necks, bodies, params, scratch, vp, wp, t, dt, soft_weight)
     book_evaluation(scratch.acc, scratch.cnt, books.ledger, books.counters, bodies.tip_state, params.P, soft_weight,
@@ -167,11 +167,11 @@ def body_overlap(acc):
 
 
 @njit(**KERNEL)
-def evaluate_forces(use_parallel, particles, pairs, necks, bodies, params, books, scratch, vp, wp, t, dt, soft_weight,
+def evaluate_forces(chunked, particles, pairs, necks, bodies, params, books, scratch, vp, wp, t, dt, soft_weight,
                     weight):
     """step_forces as a compiled call: the evaluation before the first step and the one after necks break
     (rare, so one compiled copy serves them instead of a second inlined one)."""
-    return step_forces(use_parallel, particles, pairs, necks, bodies, params, books, scratch, vp, wp, t, dt,
+    return step_forces(chunked, particles, pairs, necks, bodies, params, books, scratch, vp, wp, t, dt,
                        soft_weight, weight)
 
 
@@ -258,9 +258,9 @@ def record_tip(P, tip_state, record, record_n, t_new, record_period, dt):
 
 
 @njit(**KERNEL)
-def advance(n_steps, step0, use_parallel, particles, pairs, necks, bodies, params, books, scratch):
+def advance(n_steps, step0, use_team, particles, pairs, necks, bodies, params, books, scratch):
     """Run ``n_steps`` steps from step ``step0``, on the threads of one persistent parallel region when
-    ``use_parallel`` (team_steps), else on this thread (serial_steps). Returns the (possibly rebuilt) neighbour
+    ``use_team`` (team_steps), else on this thread (serial_steps). Returns the (possibly rebuilt) neighbour
     list.
 
     ``scratch.status`` receives (code, steps done, particle, step) — code ST_OK, or ST_NONFINITE with the first
@@ -273,7 +273,7 @@ def advance(n_steps, step0, use_parallel, particles, pairs, necks, bodies, param
     status[1] = 0
     status[2] = -1
     status[3] = -1
-    if not use_parallel:
+    if not use_team:
         return serial_steps(n_steps, step0, True, particles, pairs, necks, bodies, params, books, scratch)
     drift_first = True
     while True:
@@ -296,8 +296,8 @@ def advance(n_steps, step0, use_parallel, particles, pairs, necks, bodies, param
 def serial_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, params, books, scratch):
     """Steps status[1]..n_steps-1 of advance without the persistent region; the first of them without its kick,
     drift and rebuild test unless ``drift_first`` (a region stopped after them). A state split into several
-    chunks (scratch's buffers) is evaluated chunk by chunk (forces.forces_parallel: in parallel regions, or
-    one chunk after the other with one numba thread), with team_steps' arithmetic bit for bit."""
+    chunks (scratch's buffers) is evaluated one chunk after the other (forces.forces_chunked), with
+    team_steps' arithmetic bit for bit."""
     x, v, w, vp, wp, f, fs, tq = particles.x, particles.v, particles.w, particles.vp, particles.wp, particles.f, \
         particles.fs, particles.tq
     radius, inv_mass, inv_inertia, x_ref = particles.radius, particles.inv_mass, particles.inv_inertia, particles.x_ref
@@ -401,7 +401,7 @@ def team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, par
     (ST_REBUILD) and when the steps are done or something stops them.
 
     The arithmetic does not depend on the timing of the threads: each buffer has one writer and the sums run
-    in chunk order, so a run is reproducible bit for bit, and equal to forces_parallel's with as many chunks.
+    in chunk order, so a run is reproducible bit for bit, and equal to serial_steps' on the same chunks.
     """
     x, v, w, vp, wp, f, fs, tq = particles.x, particles.v, particles.w, particles.vp, particles.wp, particles.f, \
         particles.fs, particles.tq
