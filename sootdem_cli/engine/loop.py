@@ -292,6 +292,17 @@ def advance(n_steps, step0, use_team, particles, pairs, necks, bodies, params, b
             return pairs
 
 
+@njit(**KERNEL, inline="always")
+def loop_settings(P, IP):
+    """What the time loop reads once from the parameters: dt, the rebuild period (0: the skin test) and half the
+    skin squared, whether the tip, the walls and neck breaking are on, the force record's period, the soft
+    interval, the box half-side and the squared runaway speed."""
+    flags = IP[p.FLAGS]
+    return (P[p.DT], IP[p.REBUILD_PERIOD], (0.5 * P[p.SKIN]) ** 2, (flags & p.EFF_TIP) != 0,
+            (flags & p.EFF_WALLS) != 0, (flags & (p.BREAK_PSI | p.BREAK_STRENGTH)) != 0, IP[p.RECORD_PERIOD],
+            IP[p.SOFT_INTERVAL], P[p.BOX_HALF], P[p.MAX_SPEED] ** 2 if P[p.MAX_SPEED] > 0.0 else np.inf)
+
+
 @njit(**KERNEL)
 def serial_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, params, books, scratch):
     """Steps status[1]..n_steps-1 of advance without the persistent region; the first of them without its kick,
@@ -310,18 +321,9 @@ def serial_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, p
     counters = books.counters
     status = scratch.status
     n = x.shape[0]
-    dt = P[p.DT]
-    flags = IP[p.FLAGS]
-    period = IP[p.REBUILD_PERIOD]
-    half_skin2 = (0.5 * P[p.SKIN]) ** 2
-    use_tip = (flags & p.EFF_TIP) != 0
-    use_walls = (flags & p.EFF_WALLS) != 0
-    breaking = (flags & (p.BREAK_PSI | p.BREAK_STRENGTH)) != 0
-    record_period = IP[p.RECORD_PERIOD]
-    soft_interval = IP[p.SOFT_INTERVAL]
-    box = P[p.BOX_HALF]
+    dt, period, half_skin2, use_tip, use_walls, breaking, record_period, soft_interval, box, max_speed2 = \
+        loop_settings(P, IP)
     n_chunks = scratch.fbuf.shape[0]
-    max_speed2 = P[p.MAX_SPEED] ** 2 if P[p.MAX_SPEED] > 0.0 else np.inf
     chunked = n_chunks > 1
     s_first = status[1]
     for s in range(s_first, n_steps):
@@ -416,18 +418,10 @@ def team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, par
     P = params.P
     IP = params.IP
     n_threads = fbuf.shape[0]
-    dt = P[p.DT]
     flags = IP[p.FLAGS]
-    period = IP[p.REBUILD_PERIOD]
-    half_skin2 = (0.5 * P[p.SKIN]) ** 2
-    use_tip = (flags & p.EFF_TIP) != 0
-    use_walls = (flags & p.EFF_WALLS) != 0
-    breaking = (flags & (p.BREAK_PSI | p.BREAK_STRENGTH)) != 0
-    record_period = IP[p.RECORD_PERIOD]
+    dt, period, half_skin2, use_tip, use_walls, breaking, record_period, soft_interval, box, max_speed2 = \
+        loop_settings(P, IP)
     record_capacity = record.shape[0]
-    soft_interval = IP[p.SOFT_INTERVAL]
-    box = P[p.BOX_HALF]
-    max_speed2 = P[p.MAX_SPEED] ** 2 if P[p.MAX_SPEED] > 0.0 else np.inf
     s_first = status[1]
     for c in prange(n_threads):
         if join_team(sync, n_threads):
