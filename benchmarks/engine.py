@@ -140,8 +140,10 @@ def main():
         sizes.append(100_000)
         if not args.no_million:
             sizes.append(1_000_000)
-    print("\n# generated aggregates, all four effects; target: throughput per primary at 10^5 and 10^6 within 1.5x "
-          "of that at 10^3, 10^6 primaries in under 2 GB")
+    print("\n# generated aggregates, all four effects; targets: per-primary time at 10^6 on one thread within 1.2x "
+          "of that at 10^3 (issue 18; 1.5x at 10^5, issue 9), on 2 threads >= 1.8x one thread; 10^6 primaries in "
+          "under 2 GB. From 10,000 primaries the engine puts them in cache order where the scene's order is poor "
+          "(engine/ordering.py)")
     rates = {}
     for n in sizes:
         t0 = time.perf_counter()
@@ -152,14 +154,19 @@ def main():
             rates[(n, threads)] = rate
             print(f"  N = {n:>8}  {threads} thread(s) allowed, {sim.threads} used: {rate / 1e6:7.2f} M particle-steps/s, "
                   f"engine state {sim.state.memory_bytes() / n:5.0f} bytes/primary "
-                  f"({sim.state.memory_bytes() / 2**30:.3f} GiB), {sim.state.pairs.nbr.shape[0] / n:4.1f} list pairs/primary; "
+                  f"({sim.state.memory_bytes() / 2**30:.3f} GiB), {sim.state.pairs.nbr.shape[0] / n:4.1f} list pairs/primary, "
+                  f"{'cache order' if sim._order is not None and (sim._order != np.arange(n)).any() else 'scene order'}; "
                   f"process peak RSS {peak_rss_bytes() / 2**30:.2f} GiB (scene built in {built:.0f} s)", flush=True)
             del sim
     for n in sizes[1:]:
+        limit = 1.2 if n >= 1_000_000 else 1.5
         for threads in (1, 2):
             ratio = rates[(1000, threads)] / rates[(n, threads)]
             print(f"  per-primary time at {n} / at 1000 ({threads} thread(s) allowed): {ratio:.2f} "
-                  f"({'within' if ratio <= 1.5 else 'beyond'} the 1.5x target)")
+                  f"({'within' if ratio <= limit else 'beyond'} the {limit}x target)")
+        speedup = rates[(n, 2)] / rates[(n, 1)]
+        print(f"  2 threads / 1 thread at {n}: {speedup:.2f}"
+              + (f" ({'met' if speedup >= 1.8 else 'not met'}: target >= 1.8x)" if n >= 1_000_000 else ""))
     if not args.quick:
         ct = compile_times()
         print(f"\n# JIT: cold start {ct['cold']:.1f} s, cached start {ct['cached']:.2f} s (target: cached < 2 s)")

@@ -27,7 +27,7 @@ TARGETS = (
      "C++ reference (2.65 M, 3.09 M, 1.99 M particle-steps/s on 2 threads), with its ledger balance error",
      "engine.py, scenes.py"),
     ("10^6 primaries on one thread within 1.2x of the per-primary time at 10^3; on 2 threads >= 1.8x one thread",
-     "engine.py"),
+     "engine.py (ordering.py: what the order of the primaries changes)"),
     ("the whole process of every mode under 2 KB per primary at its peak (restructure with its dump analysis)",
      "memory.py"),
     ("a sweep of 8 restructuring runs with --jobs 2: >= 1.9x the throughput of one run", "sweep.py"),
@@ -37,6 +37,8 @@ TARGETS = (
 SCRIPTS = {
     "engine.py": ([], ["--quick"]),
     "scenes.py": ([], []),
+    "ordering.py": (["--n", "1000", "1000000", "--orders", "input", "auto", "shuffled", "shuffled+auto"],
+                    ["--n", "1000", "100000", "--orders", "input", "auto", "shuffled", "shuffled+auto"]),
     "memory.py": ([], ["--n", "20000", "--no-dem"]),
     "sweep.py": (["--repeat", "2"], ["--repeat", "1"]),
 }
@@ -45,7 +47,7 @@ SCRIPTS = {
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="the smaller sizes of every script")
-    ap.add_argument("--only", nargs="+", metavar="NAME", help="these scripts only (engine, scenes, memory, sweep)")
+    ap.add_argument("--only", nargs="+", metavar="NAME", help="these scripts only (engine, scenes, ordering, memory, sweep)")
     ap.add_argument("--list", action="store_true", help="list the targets and exit")
     args = ap.parse_args()
     print(f"make bench: {time.strftime('%Y-%m-%d %H:%M')}, {os.cpu_count()} cores, load average "

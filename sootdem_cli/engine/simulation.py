@@ -8,16 +8,37 @@ import time
 import numba
 import numpy as np
 
+from sootdem_cli.engine import ordering
 from sootdem_cli.engine import params as p
-from sootdem_cli.engine.effects import COUNTER_NAMES, FIELD_EFFECTS
+from sootdem_cli.engine.effects import COUNTER_NAMES, EFFECTS, FIELD_EFFECTS
 from sootdem_cli.engine.effects.neck import neck_energies
 from sootdem_cli.engine.energy import STORED_NAMES, stored_energies
 from sootdem_cli.engine.loop import advance, evaluate_forces, rebuild_lists, soft_weight_at
+from sootdem_cli.engine import neighbors
+from sootdem_cli.engine.records import Pairs
 from sootdem_cli.engine.state import EngineState
 from sootdem_cli.errors import RunError
 
 # Below this many primaries one thread beats a parallel region per step (measured: benchmarks/engine.py).
 PARALLEL_MIN_PARTICLES = 4000
+# From this many primaries the engine holds them in cache order (engine/ordering.py) where the scene's order
+# is poor; smaller scenes keep the scene's order, bit for bit. Measured (benchmarks/ordering.py,
+# docs/performance.md): a shuffled aggregate steps as fast as a sorted one at 10^3 primaries (the state fits
+# in the caches), 35 % slower at 10^4 and about 2x slower at 10^5, 3-4x at 10^6.
+CACHE_ORDER_MIN_PARTICLES = 10_000
+# Steps between two looks at whether the cache order has decayed (at multiples of this step, so that
+# the order never depends on how a run was cut into chunks: resumed and uninterrupted runs agree).
+CACHE_ORDER_CHECK_STEPS = 5000
+# The order is renewed when the pairs' mean memory distance has grown to this multiple of its value
+# after the last sort.
+CACHE_ORDER_DECAY = 2.0
+# A new order is taken only where it brings the pairs' mean memory distance down this many times: the
+# generated aggregates' own order (mean 44 at 10^6 primaries) stepped as fast as the sorted one (18), while a
+# shuffled one (3.3e5) stepped 3-4x slower.
+CACHE_ORDER_GAIN = 10.0
+# The parameter slots (of P) that hold a primary's index: what ``parameter`` gives back in the scene's order.
+_PRIMARY_P_SLOTS = frozenset(slot for effect in EFFECTS for vector, slot in getattr(effect, "PRIMARY_INDEX", ())
+                             if vector == "P")
 
 
 def choose_threads(n: int, requested: int = 0) -> int:
@@ -30,10 +51,26 @@ def choose_threads(n: int, requested: int = 0) -> int:
     return min(requested, available) if requested > 0 else available
 
 
-class Simulation:
-    """A scene being integrated. ``run(n)`` advances n steps; ``energies()`` gives the ledger."""
+def new_order(sim) -> np.ndarray | None:
+    """The cache order of ``sim``'s primaries: reverse Cuthill-McKee on its neighbour list
+    (ordering.graph_order), or None where the present order already keeps the pairs CACHE_ORDER_GAIN times
+    closer in memory (an aggregate generated primary by primary is often in a good order already)."""
+    pairs = sim.state.pairs
+    order = ordering.graph_order(pairs)
+    if ordering.pair_spread(pairs, order) * CACHE_ORDER_GAIN > ordering.pair_spread(pairs):
+        return None
+    return order
 
-    def __init__(self, scene, threads: int = 0):
+
+class Simulation:
+    """A scene being integrated. ``run(n)`` advances n steps; ``energies()`` gives the ledger.
+
+    ``cache_order`` (default: from CACHE_ORDER_MIN_PARTICLES primaries on) lets the engine hold the primaries
+    in its own order (engine/ordering.py). Everything this class gives out, and everything it takes, is in
+    the scene's order and names primaries by their index in the scene, whatever order the engine keeps.
+    """
+
+    def __init__(self, scene, threads: int = 0, cache_order: bool | None = None):
         self.scene = scene
         self.threads = choose_threads(scene.n, threads)
         self.use_parallel = self.threads > 1
@@ -41,7 +78,15 @@ class Simulation:
         self.state = EngineState.from_scene(scene, self.threads)
         self.step = 0
         self.wall_time = 0.0
+        # Engine place k holds the scene's primary _order[k] (_place is the inverse); None: the scene's order.
+        self._order = None
+        self._place = None
+        self._neck_swapped = None  # per neck: its two primaries trade places in the engine
+        self._spread0 = 0.0        # the pairs' mean memory distance after the last sort
+        self.cache_order = scene.n >= CACHE_ORDER_MIN_PARTICLES if cache_order is None else bool(cache_order)
         self._rebuild()
+        if self.cache_order and scene.n > 1:
+            self._sort(fresh=True)
         if scene.IP[p.FLAGS] & p.REF_FIRST_STEP:
             self._reference_start()
         else:
@@ -59,6 +104,53 @@ class Simulation:
     def _rebuild(self):
         s = self.state
         s.pairs = rebuild_lists(s.particles, s.pairs, s.necks, s.params, self.threads)
+
+    # -- the engine's order of the primaries ----------------------------------------------------------
+    def _sort(self, fresh: bool = False):
+        """Put the primaries in cache order (new_order), unless the present order is as good. ``fresh``: the
+        list has no history yet (set-up), so it is built again instead of carried over."""
+        s = self.state
+        order = new_order(self)
+        if order is None:
+            if self._order is None:
+                # Kept as it is, but watched like a sorted order (and given out through the same path).
+                self._order = np.arange(self.n)
+                self._place = self._order.copy()
+                self._neck_swapped = np.zeros(len(s.necks.ij), bool)
+            self._spread0 = ordering.pair_spread(s.pairs)
+            return
+        if fresh:
+            s.pairs = Pairs(*neighbors.empty_list(self.n, self.threads))
+        swapped = ordering.relabel(s, order)
+        if fresh:
+            self._rebuild()
+        if self._order is None:
+            self._order = order
+            self._neck_swapped = swapped
+        else:
+            self._order = self._order[order]
+            self._neck_swapped = self._neck_swapped ^ swapped
+        self._place = np.empty_like(self._order)
+        self._place[self._order] = np.arange(len(self._order))
+        self._spread0 = ordering.pair_spread(s.pairs)
+
+    def _check_order(self):
+        """Sort again where the primaries have moved so far that the pairs' memory distance has grown
+        CACHE_ORDER_DECAY-fold (called at multiples of CACHE_ORDER_CHECK_STEPS only)."""
+        if self._spread0 > 0.0 and ordering.pair_spread(self.state.pairs) > CACHE_ORDER_DECAY * self._spread0:
+            self._sort()
+
+    def _user(self, array: np.ndarray) -> np.ndarray:
+        """A per-primary engine array in the scene's order (read-only)."""
+        return _read_only(array if self._order is None else array[self._place])
+
+    def _user_necks(self, ij: np.ndarray) -> np.ndarray:
+        """Neck primaries as the scene gave them, from the engine's."""
+        if self._order is None:
+            return ij
+        out = self._order[ij]
+        out[self._neck_swapped] = out[self._neck_swapped][:, ::-1]
+        return out
 
     def _reference_start(self):
         """The published leapfrog's first call (model.md §10, model.first_step = "reference"): a_0 from
@@ -85,7 +177,19 @@ class Simulation:
         if n_steps <= 0:
             return 0
         t0 = time.perf_counter()
-        done = self._advance(n_steps)
+        if self._order is None:
+            done = self._advance(n_steps)
+        else:
+            done = 0
+            while done < n_steps:
+                if self.step % CACHE_ORDER_CHECK_STEPS == 0 and self.step > 0:
+                    self._check_order()
+                to_check = CACHE_ORDER_CHECK_STEPS - self.step % CACHE_ORDER_CHECK_STEPS
+                n = min(n_steps - done, to_check)
+                ran = self._advance(n)
+                done += ran
+                if ran < n:
+                    break
         self.wall_time += time.perf_counter() - t0
         return done
 
@@ -104,11 +208,18 @@ class Simulation:
         done = int(status[1])
         self.step += done
         if status[0] in (p.ST_NONFINITE, p.ST_RUNAWAY, p.ST_CRUSHED):
-            raise RunError(self.nonfinite_message(int(status[2]), int(status[3]), int(status[0])))
+            i = int(status[2])
+            if self._order is not None and i >= 0:
+                i = int(self._order[i])
+            raise RunError(self.nonfinite_message(i, int(status[3]), int(status[0])))
         return done
 
     def nonfinite_message(self, i: int, step: int, code: int = p.ST_NONFINITE) -> str:
-        s = self.state.particles
+        """What went wrong with primary i (the scene's index) at ``step``, and what to do."""
+        from types import SimpleNamespace
+
+        s = SimpleNamespace(x=self.positions, v=self.velocities, w=self.angular_velocities,
+                            f=self._user(self.state.particles.f))
         t = step * self.scene.dt
         finite = np.isfinite(s.x).all(1) & np.isfinite(s.v).all(1) & np.isfinite(s.w).all(1)
         bad = np.nonzero(~finite)[0]
@@ -179,36 +290,36 @@ class Simulation:
 
     def alive_necks(self) -> np.ndarray:
         necks = self.state.necks
-        return necks.ij[necks.alive > 0]
+        return self._user_necks(necks.ij)[necks.alive > 0]
 
     # -- what the modes read and do: the engine's arrays and slots stay the engine's --------------------
     # Read-only views (no copy per frame); a writer outside the engine would desynchronise its books.
     @property
     def positions(self) -> np.ndarray:
-        return _read_only(self.state.particles.x)
+        return self._user(self.state.particles.x)
 
     @property
     def velocities(self) -> np.ndarray:
-        return _read_only(self.state.particles.v)
+        return self._user(self.state.particles.v)
 
     @property
     def angular_velocities(self) -> np.ndarray:
-        return _read_only(self.state.particles.w)
+        return self._user(self.state.particles.w)
 
     @property
     def radii(self) -> np.ndarray:
-        return _read_only(self.state.particles.radius)
+        return self._user(self.state.particles.radius)
 
     @property
     def fixed(self) -> np.ndarray:
         """1 for a primary held in place, else 0 (uint8)."""
-        return _read_only(self.state.particles.fixed)
+        return self._user(self.state.particles.fixed)
 
     @property
     def necks(self) -> np.ndarray:
         """Every neck the scene inserted, alive or broken: (K, 2) primary indices, the order of all per-neck
         arrays (``neck_alive``, ``neck_strengths``, ``neck_breaks``, ``neck_energies``)."""
-        return _read_only(self.state.necks.ij)
+        return _read_only(self._user_necks(self.state.necks.ij))
 
     @property
     def neck_alive(self) -> np.ndarray:
@@ -221,8 +332,13 @@ class Simulation:
 
     @property
     def neck_history(self) -> np.ndarray:
-        """The neck springs' elongations (K, 3, 3): tangential, rolling and torsion, each a vector (m)."""
-        return _read_only(self.state.necks.hist)
+        """The neck springs' elongations (K, 3, 3): tangential, rolling and torsion, each a vector (m), as the
+        neck's first primary sees them."""
+        hist = self.state.necks.hist
+        if self._order is not None and self._neck_swapped.any():
+            hist = hist.copy()
+            ordering.swap_springs(hist, self._neck_swapped)
+        return _read_only(hist)
 
     def neck_breaks(self) -> tuple[np.ndarray, np.ndarray]:
         """(step, mode code) of every neck's fracture; step -1 for a neck that holds."""
@@ -257,7 +373,10 @@ class Simulation:
 
     def parameter(self, slot: int) -> float:
         """A packed parameter (engine/params.py) as the scene set it."""
-        return float(self.state.params.P[slot])
+        value = float(self.state.params.P[slot])
+        if self._order is not None and slot in _PRIMARY_P_SLOTS and 0 <= value < len(self._order):
+            value = float(self._order[int(value)])
+        return value
 
     def has(self, bit: int) -> bool:
         """Whether an effect or behaviour bit (engine/params.py) is on now."""
@@ -285,14 +404,31 @@ class Simulation:
 
     # -- exact checkpoints -----------------------------------------------------------------------------
     def checkpoint_arrays(self) -> dict:
+        """The engine's state as it is (in its order of the primaries, with that order: a resumed run
+        continues bit for bit)."""
         arrays = {k: np.array(v, copy=True) for k, v in self.state.arrays().items()}
         arrays["_step"] = np.array(self.step, np.int64)
+        if self._order is not None:
+            arrays["_order"] = self._order.copy()
+            arrays["_neck_swapped"] = self._neck_swapped.copy()
+            arrays["_order_spread0"] = np.array(self._spread0)
         return arrays
 
     def restore(self, arrays: dict):
         """The state of ``checkpoint_arrays``; engine.state.IncompleteState if an array is missing."""
         self.state.restore(arrays)
         self.step = int(arrays["_step"])
+        if "_order" in arrays:
+            self._order = np.ascontiguousarray(arrays["_order"], np.int64)
+            self._neck_swapped = np.ascontiguousarray(arrays["_neck_swapped"], bool)
+            self._spread0 = float(arrays["_order_spread0"])
+            self._place = np.empty_like(self._order)
+            self._place[self._order] = np.arange(len(self._order))
+            if len(self._order) != self.n:
+                raise ValueError(f"the saved order has {len(self._order)} primaries, the scene {self.n}")
+        else:
+            self._order = self._place = self._neck_swapped = None
+            self._spread0 = 0.0
 
 
 def _read_only(array: np.ndarray) -> np.ndarray:

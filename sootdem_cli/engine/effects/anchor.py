@@ -30,6 +30,8 @@ ENERGIES = ("anchor_elastic",)
 # Its parameter slots (the first free ones of params.EXTENSION_SLOTS).
 K, POINT, PRIMARY = p.EXTENSION_SLOTS[0], p.EXTENSION_SLOTS[1], p.EXTENSION_SLOTS[4]
 SLOTS = range(K, PRIMARY + 1)
+# The slots that hold a primary's index (engine/ordering.py renumbers them with the primaries).
+PRIMARY_INDEX = (("P", PRIMARY),)
 
 
 def pack(tables, P, IP, r_part, cutoff) -> int:

@@ -14,6 +14,8 @@ BIT_NAMES = {p.EFF_APPLIED: "applied force"}
 BITS = tuple(BIT_NAMES)  # the first is the effect's own; the others refine it
 COUNTERS = ("applied_force",)
 ENERGIES = ()
+# The slots that hold a primary's index (engine/ordering.py renumbers them with the primaries).
+PRIMARY_INDEX = (("IP", p.APPLIED_I), ("IP", p.APPLIED_J))
 
 
 def place(P, IP, force: float, i: int, j: int) -> None:
