@@ -132,10 +132,11 @@ def any_gain(monkeypatch):
 
 
 @pytest.mark.parametrize("substrate", [False, True])
-def test_cache_order_equals_the_scene_order(substrate, any_gain):
+@pytest.mark.parametrize("threads", [1, 2])
+def test_cache_order_equals_the_scene_order(substrate, threads, any_gain):
     steps = 400
-    plain = Simulation(scene_with_everything(substrate), cache_order=False)
-    sorted_ = Simulation(scene_with_everything(substrate), cache_order=True)
+    plain = Simulation(scene_with_everything(substrate), threads=threads, cache_order=False)
+    sorted_ = Simulation(scene_with_everything(substrate), threads=threads, cache_order=True)
     assert sorted_._order is not None and (sorted_._order != np.arange(sorted_.n)).any()
     peak_force = 0.0
     for k in range(0, steps, 50):
