@@ -74,6 +74,9 @@ def test_relabel_and_back_is_the_identity():
         if name == "necks.ij":
             continue
         np.testing.assert_array_equal(before[name], after[name], err_msg=name)
+    # Every array keeps the layout the compiled kernels were specialised for.
+    for name, array in sim.state.arrays().items():
+        assert array.flags.c_contiguous, name
     # Swapped twice: the necks are back in their own orientation.
     np.testing.assert_array_equal(before["necks.ij"], after["necks.ij"])
 

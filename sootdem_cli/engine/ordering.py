@@ -92,9 +92,12 @@ def relabel(state, order: np.ndarray) -> np.ndarray:
     swap_springs(hist, neck_swap)
     state.necks = nk._replace(ij=ij, hist=hist)
 
+    # Indexing the second axis gives arrays numpy need not lay out in C order; the compiled kernels are
+    # specialised for C order (any other layout would compile the engine a second time, and slower).
     bd = state.bodies
     if bd.hist.shape[1] == n:
-        state.bodies = bd._replace(hist=bd.hist[:, order], touch=bd.touch[:, order])
+        state.bodies = bd._replace(hist=np.ascontiguousarray(bd.hist[:, order]),
+                                   touch=np.ascontiguousarray(bd.touch[:, order]))
 
     P = state.params.P.copy()
     IP = state.params.IP.copy()
@@ -108,7 +111,8 @@ def relabel(state, order: np.ndarray) -> np.ndarray:
 
     sc = state.scratch
     if sc.fbuf.shape[1] == n:
-        state.scratch = sc._replace(fbuf=sc.fbuf[:, order], tqbuf=sc.tqbuf[:, order], fsbuf=sc.fsbuf[:, order])
+        state.scratch = sc._replace(**{name: np.ascontiguousarray(getattr(sc, name)[:, order])
+                                       for name in ("fbuf", "tqbuf", "fsbuf")})
     return neck_swap
 
 

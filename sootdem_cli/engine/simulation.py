@@ -66,6 +66,8 @@ def new_order(sim) -> np.ndarray | None:
     (ordering.graph_order), or None where the present order already keeps the pairs CACHE_ORDER_GAIN times
     closer in memory (an aggregate generated primary by primary is often in a good order already)."""
     pairs = sim.state.pairs
+    if len(pairs.nbr) == 0:
+        return None
     order = ordering.graph_order(pairs)
     if ordering.pair_spread(pairs, order) * CACHE_ORDER_GAIN > ordering.pair_spread(pairs):
         return None
