@@ -4,7 +4,6 @@ a resumed run continues bit for bit; the outputs name the scene's primaries."""
 
 from __future__ import annotations
 
-import h5py
 import numpy as np
 import pytest
 
@@ -17,6 +16,7 @@ from sootdem_cli.modes import run_deck
 from sootdem_cli.scene.build import make_scene
 from sootdem_cli.scene.geometry import substrate_triangles
 from sootdem_cli.scene.necks import insert_necks, keep_fraction
+from tests.test_resume import _datasets
 
 R = 14e-9
 EPS = np.finfo(float).eps
@@ -219,16 +219,6 @@ EXTRA = {
     "restructure": "[coating]\nf_coat_max = 1e-10\nf_coat_cutoff = 56e-9\nf_coat_drop_rate = 178571429.0\n",
     "deform": "[deform]\napplied_force_magnitude = 2e-9\nrelax_time = 5e-12\n",
 }
-
-
-def _datasets(path):
-    out = {}
-    with h5py.File(path, "r") as h5:
-        def visit(name, obj):
-            if isinstance(obj, h5py.Dataset) and not name.startswith("parameters"):
-                out[name] = obj[()]
-        h5.visititems(visit)
-    return out
 
 
 @pytest.mark.physics
