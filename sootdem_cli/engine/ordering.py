@@ -4,8 +4,9 @@ A force evaluation reads, for every pair of the neighbour list, both primaries' 
 radii, and adds to both forces. Where the two sit far apart in memory each such access is a cache miss;
 at 10^5-10^6 primaries (0.1-1 GB of state) a scene in a random order steps 2-4x slower than in a local one
 (benchmarks/ordering.py). The reverse Cuthill-McKee order of the neighbour list's graph puts the partners of
-a primary a few slots away (mean |i - j| of 13-18 on generated aggregates); it measured as fast as or faster
-than the Morton order of the cells (which left long jumps between octants: mean |i - j| 2e4 at 10^6).
+a primary a few slots away (mean |i - j| of 13-18 on generated aggregates, against 1198 for the Morton curve of
+the cells at 10^6, which jumps between octants); on aggregates that are already in a local order, as generated
+ones are, neither steps faster than their own order (docs/performance.md).
 
 The order is a relabelling of every per-primary array and of every primary index the engine holds: the
 half neighbour list with its contact history (a pair whose two primaries swap roles, i < j, has its
