@@ -37,6 +37,12 @@ def _word_pointer(context, builder, array_type, array, index):
     return cgutils.get_item_pointer(context, builder, array_type, array_struct, [index])
 
 
+def _word_and_values(context, builder, signature, args):
+    """The pointer to array[index] of an intrinsic's (array, index, value...) and its values as int64."""
+    ptr = _word_pointer(context, builder, signature.args[0], args[0], args[1])
+    return ptr, [context.cast(builder, a, t, types.int64) for a, t in zip(args[2:], signature.args[2:])]
+
+
 def _int64_array(array):
     return isinstance(array, types.Array) and array.dtype == types.int64 and array.ndim == 1
 
@@ -48,8 +54,7 @@ def atomic_add(typingctx, array, index, value):
         return None
 
     def codegen(context, builder, signature, args):
-        ptr = _word_pointer(context, builder, signature.args[0], args[0], args[1])
-        addend = context.cast(builder, args[2], signature.args[2], types.int64)
+        ptr, (addend,) = _word_and_values(context, builder, signature, args)
         return builder.atomic_rmw("add", ptr, addend, "seq_cst")
     return types.int64(array, index, value), codegen
 
@@ -70,8 +75,8 @@ def atomic_store(typingctx, array, index, value):
         return None
 
     def codegen(context, builder, signature, args):
-        ptr = _word_pointer(context, builder, signature.args[0], args[0], args[1])
-        builder.store_atomic(context.cast(builder, args[2], signature.args[2], types.int64), ptr, "seq_cst", 8)
+        ptr, (value,) = _word_and_values(context, builder, signature, args)
+        builder.store_atomic(value, ptr, "seq_cst", 8)
         return context.get_dummy_value()
     return types.void(array, index, value), codegen
 
@@ -83,9 +88,7 @@ def atomic_compare_swap(typingctx, array, index, expected, new):
         return None
 
     def codegen(context, builder, signature, args):
-        ptr = _word_pointer(context, builder, signature.args[0], args[0], args[1])
-        old = context.cast(builder, args[2], signature.args[2], types.int64)
-        new_value = context.cast(builder, args[3], signature.args[3], types.int64)
+        ptr, (old, new_value) = _word_and_values(context, builder, signature, args)
         return builder.extract_value(builder.cmpxchg(ptr, old, new_value, "seq_cst", "seq_cst"), 0)
     return types.int64(array, index, expected, new), codegen
 
