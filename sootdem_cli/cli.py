@@ -19,7 +19,7 @@ from typing import Any
 import click
 
 from sootdem_cli import __version__
-from sootdem_cli.errors import DeckError, RunError
+from sootdem_cli.errors import DeckError
 from sootdem_cli.exits import handle_errors, one_line
 
 

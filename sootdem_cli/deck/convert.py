@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 from sootdem_cli import __version__
 from sootdem_cli.deck import schema

@@ -21,7 +21,8 @@ import numpy as np
 
 from sootdem_cli.engine.effects import EFFECTS
 from sootdem_cli.engine.neighbors import _chunks
-from sootdem_cli.engine.records import Bodies, Necks, Pairs, Params, Particles
+from sootdem_cli.engine.records import Pairs, Params, Particles
+
 
 def graph_order(pairs) -> np.ndarray:
     """The primaries in reverse Cuthill-McKee order of the neighbour list's graph (scipy): breadth-first
