@@ -293,6 +293,30 @@ def advance(n_steps, step0, use_team, particles, pairs, necks, bodies, params, b
 
 
 @njit(**KERNEL, inline="always")
+def move_tip(P, tip_state, t_new, dt):
+    """The tip's apex at the end of the step, and the velocity its dashpots see: the half-step one, as the
+    primaries' is."""
+    tip_state[p.TS_OFFSET] = tip_offset(P, t_new)
+    tip_state[p.TS_VZ] = tip_velocity(P, t_new - 0.5 * dt)
+
+
+@njit(**KERNEL, inline="always")
+def rebuild_due(step, period, moved2, half_skin2):
+    """Whether the list is rebuilt after the drift of ``step``: every ``period`` steps, or (period 0) once a
+    primary has moved half the skin since the last rebuild."""
+    return (step + 1) % period == 0 if period > 0 else moved2 > half_skin2
+
+
+@njit(**KERNEL, inline="always")
+def stop_code(bad, code, overlap, overlap_i):
+    """The primary that stops the run and why: a non-finite or runaway state first, else a primary pressed into
+    a rigid body by more than MAX_BODY_OVERLAP of its radius; (-1, ST_OK) when the run goes on."""
+    if bad < 0 and overlap > MAX_BODY_OVERLAP:
+        return overlap_i, p.ST_CRUSHED
+    return bad, code
+
+
+@njit(**KERNEL, inline="always")
 def loop_settings(P, IP):
     """What the time loop reads once from the parameters: dt, the rebuild period (0: the skin test) and half the
     skin squared, whether the tip, the walls and neck breaking are on, the force record's period, the soft
@@ -334,11 +358,8 @@ def serial_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, p
             soft_change = soft_weight - soft_weight_at(step, soft_interval)
             moved2 = kick_drift(0, n, x, v, w, vp, wp, f, fs, tq, inv_mass, inv_inertia, x_ref, dt, soft_change)
             if use_tip:
-                tip_state[p.TS_OFFSET] = tip_offset(P, t_new)
-                # The dashpots see the half-step velocity of the primaries; the tip's matches it.
-                tip_state[p.TS_VZ] = tip_velocity(P, t_new - 0.5 * dt)
-            rebuild = (step + 1) % period == 0 if period > 0 else moved2 > half_skin2
-            if rebuild:
+                move_tip(P, tip_state, t_new, dt)
+            if rebuild_due(step, period, moved2, half_skin2):
                 pairs = rebuild_lists(particles, pairs, necks, params, n_chunks)
                 counters[p.C_REBUILDS] += 1
         overlap, overlap_i = step_forces(chunked, particles, pairs, necks, bodies, params, books, scratch, vp, wp,
@@ -347,9 +368,7 @@ def serial_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, p
                                       max_speed2)
         counters[p.C_WALLS] += walls
         counters[p.C_STEPS] += 1
-        if bad < 0 and overlap > MAX_BODY_OVERLAP:
-            bad = overlap_i
-            code = p.ST_CRUSHED
+        bad, code = stop_code(bad, code, overlap, overlap_i)
         if bad >= 0:
             status[0] = code
             status[1] = s + 1
@@ -436,15 +455,14 @@ def team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, par
                 soft_weight = soft_weight_at(step + 1, soft_interval)
                 if drift:
                     if c == 0 and use_tip:
-                        tip_state[p.TS_OFFSET] = tip_offset(P, t_new)
-                        tip_state[p.TS_VZ] = tip_velocity(P, t_new - 0.5 * dt)
+                        move_tip(P, tip_state, t_new, dt)
                     mine[p.TM_MOVED2] = kick_drift(lo, hi, x, v, w, vp, wp, f, fs, tq, inv_mass, inv_inertia, x_ref,
                                                    dt, soft_weight - soft_weight_at(step, soft_interval))
                     barrier(sync, n_threads)
                     moved2 = 0.0
                     for q in range(n_threads):
                         moved2 = max(moved2, team[q, p.TM_MOVED2])
-                    if (step + 1) % period == 0 if period > 0 else moved2 > half_skin2:
+                    if rebuild_due(step, period, moved2, half_skin2):
                         if c == 0:
                             status[0] = p.ST_REBUILD
                             status[1] = s
@@ -482,9 +500,7 @@ def team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, par
                         bad = int(team[q, p.TM_BAD])
                         code = int(team[q, p.TM_CODE])
                 overlap, overlap_i = body_overlap(acc)
-                if bad < 0 and overlap > MAX_BODY_OVERLAP:
-                    bad = overlap_i
-                    code = p.ST_CRUSHED
+                bad, code = stop_code(bad, code, overlap, overlap_i)
                 if c == 0:
                     book_evaluation(acc, cnt, ledger, counters, tip_state, P, soft_weight, 1.0)
                     book_fracture(acc, ledger)
