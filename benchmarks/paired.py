@@ -52,14 +52,15 @@ def imported_from(tree: Path, cwd: Path) -> Path:
     return Path(out.stdout.strip()).resolve().parents[1]
 
 
-def run_once(tree: Path, deck: str, outdir: Path, t_tot: float, n_dumps: int) -> dict:
+def run_once(tree: Path, deck: str, outdir: Path, t_tot: float, n_dumps: int, overrides=()) -> dict:
     # With the bytecode cache on, as an installed package has it (end_to_end.py says why).
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     env["PYTHONPATH"] = str(tree)
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "sootdem_cli", "run", str(tree / "inputs" / f"{deck}.toml"), "-o",
                     str(outdir), "--overwrite", "--quiet", "--set", f"run.t_tot={t_tot!r}", "--set",
-                    f"run.n_dumps={n_dumps}"], env=env, cwd=outdir.parent, check=False, capture_output=True)
+                    f"run.n_dumps={n_dumps}", *[a for o in overrides for a in ("--set", o)]], env=env,
+                   cwd=outdir.parent, check=False, capture_output=True)
     process = time.perf_counter() - t0
     timings = json.loads((outdir / "summary.json").read_text())["timings"]
     return {"process_s": process, **{k: float(timings[k]) for k in PARTS}}
@@ -72,6 +73,8 @@ def main(argv=None) -> None:
     parser.add_argument("--reps", type=int, default=3, help="counted pairs per deck")
     parser.add_argument("--t-tot", type=float, default=1e-8, help="simulated time of each run (s)")
     parser.add_argument("--n-dumps", type=int, default=20)
+    parser.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
+                        help="a deck override for every run (repeatable), e.g. --set run.threads=1")
     args = parser.parse_args(argv)
     label, tree = base_tree(args.base)
     trees = {label: tree, "this checkout": ROOT}
@@ -84,7 +87,8 @@ def main(argv=None) -> None:
         for rep in range(args.reps + 1):
             for deck in args.decks:
                 for name, src in trees.items():
-                    row = run_once(src, deck, Path(tmp) / f"{deck}_{len(name)}", args.t_tot, args.n_dumps)
+                    row = run_once(src, deck, Path(tmp) / f"{deck}_{len(name)}", args.t_tot, args.n_dumps,
+                                   args.set)
                     if rep > 0:  # the first pair warms (or compiles) both engines
                         results[(deck, name)].append(row)
     print(f"medians of {args.reps} pairs, t_tot = {args.t_tot:g} s, {args.n_dumps} dumps (wall s)")

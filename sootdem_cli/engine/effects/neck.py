@@ -11,7 +11,7 @@ from numba import njit
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.effects.values import MOTION, value
 from sootdem_cli.engine.jit import KERNEL
-from sootdem_cli.engine.kernels.pair import spring_pair, unit_normal
+from sootdem_cli.engine.kernels.pair import spring_coefficients, spring_terms, unit_normal
 from sootdem_cli.engine.kernels.shear import mode_energy
 from sootdem_cli.engine.neighbors import BONDED, TOUCHING, find_slot
 from sootdem_cli.spec import GE0, GT0, UNIT_INTERVAL, bool_key, int_key, make_table, path_key, real_key, str_key
@@ -81,6 +81,29 @@ def pack(tables, P, IP, r_part, cutoff) -> int:
     return flags
 
 
+# neck_range works in blocks of BLOCK necks through a (_ROWS, BLOCK) buffer, a row per quantity: gathered
+# from the primaries (scalar loads, by index), computed in one loop over the block's columns that LLVM turns
+# into vector instructions (four necks at once in AVX2 registers: the loop reads and writes only rows of one
+# buffer of fixed shape, with no branch it cannot turn into a select), and scattered back (scalar, by index).
+# The arithmetic of each neck is spring_pair's, so the results are those of a neck-by-neck loop.
+BLOCK = 32
+_D = 0        # x_i - x_j (3 rows)
+_RI = 3       # radius i, radius j
+_RJ = 4
+_DV = 5       # v_i - v_j (3), w_i (3), w_j (3)
+_WI = 8
+_WJ = 11
+_DP = 14      # the predicted velocities: vp_i - vp_j (3), wp_i (3), wp_j (3)
+_PI = 17
+_PJ = 20
+_S = 23       # the three history springs (9 rows), read and written back
+_F = 32       # force on i (3), torque on i (3), torque on j (3), damping power
+_TI = 35
+_TJ = 38
+_DAMP = 41
+_ROWS = 42
+
+
 @njit(**KERNEL)
 def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P, flags, dt, f_out, tq_out, acc,
                cnt):
@@ -90,26 +113,103 @@ def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, 
     # non-finite force stops the run.)
     limit_reach = (flags & p.REF_NECK_REACH) != 0
     reach = P[p.NECK_REACH]
+    coef = spring_coefficients(P, p.BOND)
+    buf = np.empty((_ROWS, BLOCK))
+    slots = np.empty(BLOCK, np.int64)
     damp = 0.0
     n_eval = 0
-    for k in range(k0, k1):
-        if not neck_alive[k]:
-            continue
-        i = neck_ij[k, 0]
-        j = neck_ij[k, 1]
-        dx = x[i, 0] - x[j, 0]
-        dy = x[i, 1] - x[j, 1]
-        dz = x[i, 2] - x[j, 2]
-        d = math.sqrt(dx * dx + dy * dy + dz * dz)
-        if limit_reach and d >= reach:
-            continue
-        nx, ny, nz = unit_normal(dx, dy, dz, d)
-        dmp, _ = spring_pair(i, j, nx, ny, nz, radius[i] + radius[j] - d, v, w, vp, wp, radius, neck_hist, k, P,
-                             p.BOND, True, flags, dt, f_out, tq_out)
-        damp += dmp
-        n_eval += 1
+    k = k0
+    while k < k1:
+        # Gather the next block of the necks that act.
+        nb = 0
+        while k < k1 and nb < BLOCK:
+            if neck_alive[k]:
+                i = neck_ij[k, 0]
+                j = neck_ij[k, 1]
+                dx = x[i, 0] - x[j, 0]
+                dy = x[i, 1] - x[j, 1]
+                dz = x[i, 2] - x[j, 2]
+                if not (limit_reach and math.sqrt(dx * dx + dy * dy + dz * dz) >= reach):
+                    slots[nb] = k
+                    buf[_D, nb] = dx
+                    buf[_D + 1, nb] = dy
+                    buf[_D + 2, nb] = dz
+                    buf[_RI, nb] = radius[i]
+                    buf[_RJ, nb] = radius[j]
+                    for c in range(3):
+                        buf[_DV + c, nb] = v[i, c] - v[j, c]
+                        buf[_WI + c, nb] = w[i, c]
+                        buf[_WJ + c, nb] = w[j, c]
+                        buf[_DP + c, nb] = vp[i, c] - vp[j, c]
+                        buf[_PI + c, nb] = wp[i, c]
+                        buf[_PJ + c, nb] = wp[j, c]
+                        for m in range(3):
+                            buf[_S + 3 * m + c, nb] = neck_hist[k, m, c]
+                    nb += 1
+            k += 1
+        # One copy of the block loop for each torsion convention: with the bit known, each compiles to its own
+        # branch of shear_step only (a select in a vector loop computes both sides).
+        if (flags & p.REF_TORSION) == 0:
+            neck_block(buf, nb, coef, flags & ~p.REF_TORSION, dt)
+        else:
+            neck_block(buf, nb, coef, flags | p.REF_TORSION, dt)
+        # Scatter, in the neck order of a neck-by-neck loop (the same sums, the same bits).
+        for b in range(nb):
+            kk = slots[b]
+            i = neck_ij[kk, 0]
+            j = neck_ij[kk, 1]
+            for c in range(3):
+                for m in range(3):
+                    neck_hist[kk, m, c] = buf[_S + 3 * m + c, b]
+            for c in range(3):
+                f_out[i, c] += buf[_F + c, b]
+                f_out[j, c] -= buf[_F + c, b]
+                tq_out[i, c] += buf[_TI + c, b]
+                tq_out[j, c] += buf[_TJ + c, b]
+            damp += buf[_DAMP, b]
+        n_eval += nb
     acc[p.A_DAMP] += damp
     cnt[p.C_NECK] += n_eval
+
+
+@njit(**KERNEL, inline="always")
+def neck_block(buf, nb, coef, flags, dt):
+    """spring_pair on the first nb columns of a gathered block (the loop that is vectorised)."""
+    for b in range(nb):
+        dx = buf[_D, b]
+        dy = buf[_D + 1, b]
+        dz = buf[_D + 2, b]
+        d = math.sqrt(dx * dx + dy * dy + dz * dz)
+        nx, ny, nz = unit_normal(dx, dy, dz, d)
+        ri = buf[_RI, b]
+        rj = buf[_RJ, b]
+        (fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz, damping, _, s0x, s0y, s0z, s1x, s1y, s1z, s2x, s2y,
+         s2z) = spring_terms(
+            nx, ny, nz, ri + rj - d, ri, rj, (buf[_DV, b], buf[_DV + 1, b], buf[_DV + 2, b]),
+            (buf[_WI, b], buf[_WI + 1, b], buf[_WI + 2, b]), (buf[_WJ, b], buf[_WJ + 1, b], buf[_WJ + 2, b]),
+            (buf[_DP, b], buf[_DP + 1, b], buf[_DP + 2, b]), (buf[_PI, b], buf[_PI + 1, b], buf[_PI + 2, b]),
+            (buf[_PJ, b], buf[_PJ + 1, b], buf[_PJ + 2, b]), (buf[_S, b], buf[_S + 1, b], buf[_S + 2, b]),
+            (buf[_S + 3, b], buf[_S + 4, b], buf[_S + 5, b]), (buf[_S + 6, b], buf[_S + 7, b], buf[_S + 8, b]),
+            coef, True, flags, dt)
+        buf[_F, b] = fx
+        buf[_F + 1, b] = fy
+        buf[_F + 2, b] = fz
+        buf[_TI, b] = tix
+        buf[_TI + 1, b] = tiy
+        buf[_TI + 2, b] = tiz
+        buf[_TJ, b] = tjx
+        buf[_TJ + 1, b] = tjy
+        buf[_TJ + 2, b] = tjz
+        buf[_DAMP, b] = damping
+        buf[_S, b] = s0x
+        buf[_S + 1, b] = s0y
+        buf[_S + 2, b] = s0z
+        buf[_S + 3, b] = s1x
+        buf[_S + 4, b] = s1y
+        buf[_S + 5, b] = s1z
+        buf[_S + 6, b] = s2x
+        buf[_S + 7, b] = s2y
+        buf[_S + 8, b] = s2z
 
 
 @njit(**KERNEL, inline="always")

@@ -14,7 +14,7 @@ import math
 from numba import njit
 
 from sootdem_cli.engine.jit import KERNEL
-from sootdem_cli.engine.kernels.shear import shear_mode
+from sootdem_cli.engine.kernels.shear import shear_step
 from sootdem_cli.engine import params as p
 
 
@@ -48,16 +48,14 @@ def log_cosh(x):
 @njit(**KERNEL, inline="always")
 def relative_velocities(i, j, nx, ny, nz, a_i, a_j, a_roll, r_eff, v, w):
     """Approach speed and the sliding, rolling and torsional relative velocities of i with respect to j."""
-    dvx = v[i, 0] - v[j, 0]
-    dvy = v[i, 1] - v[j, 1]
-    dvz = v[i, 2] - v[j, 2]
+    return relative_motion(v[i, 0] - v[j, 0], v[i, 1] - v[j, 1], v[i, 2] - v[j, 2], w[i, 0], w[i, 1], w[i, 2],
+                           w[j, 0], w[j, 1], w[j, 2], nx, ny, nz, a_i, a_j, a_roll, r_eff)
+
+
+@njit(**KERNEL, inline="always")
+def relative_motion(dvx, dvy, dvz, wix, wiy, wiz, wjx, wjy, wjz, nx, ny, nz, a_i, a_j, a_roll, r_eff):
+    """relative_velocities from the velocity difference v_i - v_j and the two spins."""
     v_app = -(dvx * nx + dvy * ny + dvz * nz)
-    wix = w[i, 0]
-    wiy = w[i, 1]
-    wiz = w[i, 2]
-    wjx = w[j, 0]
-    wjy = w[j, 1]
-    wjz = w[j, 2]
     cix = ny * wiz - nz * wiy
     ciy = nz * wix - nx * wiz
     ciz = nx * wiy - ny * wix
@@ -75,6 +73,14 @@ def relative_velocities(i, j, nx, ny, nz, a_i, a_j, a_roll, r_eff, v, w):
 
 
 @njit(**KERNEL, inline="always")
+def spring_coefficients(P, base):
+    """The spring-dashpot block ``base`` of P (p.CONTACT or p.BOND) in the order spring_terms takes it."""
+    return (P[base + p.K_N], P[base + p.G_N], P[base + p.K_T], P[base + p.G_T], P[base + p.MU_T], P[base + p.PHI_T],
+            P[base + p.K_R], P[base + p.G_R], P[base + p.MU_R], P[base + p.PHI_R], P[base + p.K_O], P[base + p.G_O],
+            P[base + p.MU_O], P[base + p.PHI_O])
+
+
+@njit(**KERNEL, inline="always")
 def spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, slot, P, base, bonded, flags, dt, f_out,
                 tq_out):
     """Normal + tangential + rolling + torsional spring-dashpots between i and j, accumulated into the outputs.
@@ -86,8 +92,51 @@ def spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, slot, P, ba
     too; a frictional contact exists only while delta > 0 (the caller checks).
     Returns (damping power, friction loss over this step).
     """
-    ri = radius[i]
-    rj = radius[j]
+    (fx, fy, fz, tix, tiy, tiz, tjx, tjy, tjz, damping, friction, s0x, s0y, s0z, s1x, s1y, s1z, s2x, s2y,
+     s2z) = spring_terms(
+        nx, ny, nz, delta, radius[i], radius[j], (v[i, 0] - v[j, 0], v[i, 1] - v[j, 1], v[i, 2] - v[j, 2]),
+        (w[i, 0], w[i, 1], w[i, 2]), (w[j, 0], w[j, 1], w[j, 2]),
+        (vp[i, 0] - vp[j, 0], vp[i, 1] - vp[j, 1], vp[i, 2] - vp[j, 2]), (wp[i, 0], wp[i, 1], wp[i, 2]),
+        (wp[j, 0], wp[j, 1], wp[j, 2]), (hist[slot, 0, 0], hist[slot, 0, 1], hist[slot, 0, 2]),
+        (hist[slot, 1, 0], hist[slot, 1, 1], hist[slot, 1, 2]), (hist[slot, 2, 0], hist[slot, 2, 1], hist[slot, 2, 2]),
+        spring_coefficients(P, base), bonded, flags, dt)
+    hist[slot, 0, 0] = s0x
+    hist[slot, 0, 1] = s0y
+    hist[slot, 0, 2] = s0z
+    hist[slot, 1, 0] = s1x
+    hist[slot, 1, 1] = s1y
+    hist[slot, 1, 2] = s1z
+    hist[slot, 2, 0] = s2x
+    hist[slot, 2, 1] = s2y
+    hist[slot, 2, 2] = s2z
+    add_pair_force(f_out, i, j, fx, fy, fz)
+    tq_out[i, 0] += tix
+    tq_out[i, 1] += tiy
+    tq_out[i, 2] += tiz
+    tq_out[j, 0] += tjx
+    tq_out[j, 1] += tjy
+    tq_out[j, 2] += tjz
+    return damping, friction
+
+
+@njit(**KERNEL, inline="always")
+def spring_terms(nx, ny, nz, delta, ri, rj, dv, wi, wj, dp, pi, pj, s0, s1, s2, coef, bonded, flags, dt):
+    """spring_pair on values instead of arrays, so that a loop over many pairs can run in vector registers
+    (effects/neck.py): radii ri, rj; half-step velocity difference dv = v_i - v_j and spins w_i, w_j; the
+    predicted ones dp, p_i, p_j; the three history springs s0 (sliding), s1 (rolling), s2 (torsion), each a
+    3-tuple; ``coef`` from spring_coefficients. Returns the force on i (j receives the opposite), the torques
+    on i and on j, the damping power, the friction loss and the three springs advanced, flat."""
+    # (Tuples, not 37 arguments: CPython passes more than 30 as *args, which numba cannot inline.)
+    dvx, dvy, dvz = dv
+    wix, wiy, wiz = wi
+    wjx, wjy, wjz = wj
+    dpx, dpy, dpz = dp
+    pix, piy, piz = pi
+    pjx, pjy, pjz = pj
+    s0x, s0y, s0z = s0
+    s1x, s1y, s1z = s1
+    s2x, s2y, s2z = s2
+    (k_n, g_n, k_t, g_t, mu_t, phi_t, k_r, g_r, mu_r, phi_r, k_o, g_o, mu_o, phi_o) = coef
     a_i = ri - 0.5 * delta
     a_j = rj - 0.5 * delta
     r_eff = 2.0 * ri * rj / (ri + rj)
@@ -98,29 +147,28 @@ def spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, slot, P, ba
     a_roll = r_eff - 0.5 * delta
     # The rolling torque's arm: r' like the rolling velocity's, or the reference's r (model.md §17 item 3).
     roll_arm = r_eff if (flags & p.REF_ROLLING_ARM) != 0 else a_roll
-    (v_app, vtx, vty, vtz, vrx, vry, vrz, vox, voy, voz) = relative_velocities(
-        i, j, nx, ny, nz, a_i, a_j, a_roll, r_eff, v, w)
-    (w_app, wtx, wty, wtz, wrx, wry, wrz, wox, woy, woz) = relative_velocities(
-        i, j, nx, ny, nz, a_i, a_j, a_roll, r_eff, vp, wp)
+    (v_app, vtx, vty, vtz, vrx, vry, vrz, vox, voy, voz) = relative_motion(
+        dvx, dvy, dvz, wix, wiy, wiz, wjx, wjy, wjz, nx, ny, nz, a_i, a_j, a_roll, r_eff)
+    (w_app, wtx, wty, wtz, wrx, wry, wrz, wox, woy, woz) = relative_motion(
+        dpx, dpy, dpz, pix, piy, piz, pjx, pjy, pjz, nx, ny, nz, a_i, a_j, a_roll, r_eff)
     if lagged:
         (u_app, utx, uty, utz, urx, ury, urz, uox, uoy, uoz) = (v_app, vtx, vty, vtz, vrx, vry, vrz, vox, voy, voz)
     else:
         (u_app, utx, uty, utz, urx, ury, urz, uox, uoy, uoz) = (w_app, wtx, wty, wtz, wrx, wry, wrz, wox, woy, woz)
-    f_n = P[base + p.K_N] * delta + P[base + p.G_N] * u_app
-    damping = P[base + p.G_N] * u_app * w_app
+    f_n = k_n * delta + g_n * u_app
+    damping = g_n * u_app * w_app
 
     limited = not bonded
-    ftx, fty, ftz, d_t, fr_t = shear_mode(hist, slot, 0, nx, ny, nz, vtx, vty, vtz, utx, uty, utz, wtx, wty, wtz,
-                                          P[base + p.K_T], P[base + p.G_T], P[base + p.MU_T], P[base + p.PHI_T],
-                                          f_n, dt, False, limited, spring_first, signed_load)
-    frx, fry, frz, d_r, fr_r = shear_mode(hist, slot, 1, nx, ny, nz, vrx, vry, vrz, urx, ury, urz, wrx, wry, wrz,
-                                          P[base + p.K_R], P[base + p.G_R], P[base + p.MU_R], P[base + p.PHI_R],
-                                          f_n, dt, False, limited, spring_first, signed_load)
-    fox, foy, foz, d_o, fr_o = shear_mode(hist, slot, 2, nx, ny, nz, vox, voy, voz, uox, uoy, uoz, wox, woy, woz,
-                                          P[base + p.K_O], P[base + p.G_O], P[base + p.MU_O], P[base + p.PHI_O],
-                                          f_n, dt, torsion_on_normal, limited, spring_first, signed_load)
+    ftx, fty, ftz, d_t, fr_t, s0x, s0y, s0z = shear_step(
+        s0x, s0y, s0z, nx, ny, nz, vtx, vty, vtz, utx, uty, utz, wtx, wty, wtz, k_t, g_t, mu_t, phi_t, f_n, dt, False,
+        limited, spring_first, signed_load)
+    frx, fry, frz, d_r, fr_r, s1x, s1y, s1z = shear_step(
+        s1x, s1y, s1z, nx, ny, nz, vrx, vry, vrz, urx, ury, urz, wrx, wry, wrz, k_r, g_r, mu_r, phi_r, f_n, dt, False,
+        limited, spring_first, signed_load)
+    fox, foy, foz, d_o, fr_o, s2x, s2y, s2z = shear_step(
+        s2x, s2y, s2z, nx, ny, nz, vox, voy, voz, uox, uoy, uoz, wox, woy, woz, k_o, g_o, mu_o, phi_o, f_n, dt,
+        torsion_on_normal, limited, spring_first, signed_load)
 
-    add_pair_force(f_out, i, j, f_n * nx + ftx, f_n * ny + fty, f_n * nz + ftz)
     # sliding torque -a n x f_t on both; rolling a_roll n x f_r and torsion r_eff f_o, opposite on j
     sx = ny * ftz - nz * fty
     sy = nz * ftx - nx * ftz
@@ -128,10 +176,9 @@ def spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, slot, P, ba
     rx = ny * frz - nz * fry
     ry = nz * frx - nx * frz
     rz = nx * fry - ny * frx
-    tq_out[i, 0] += -a_i * sx + roll_arm * rx + r_eff * fox
-    tq_out[i, 1] += -a_i * sy + roll_arm * ry + r_eff * foy
-    tq_out[i, 2] += -a_i * sz + roll_arm * rz + r_eff * foz
-    tq_out[j, 0] += -a_j * sx - roll_arm * rx - r_eff * fox
-    tq_out[j, 1] += -a_j * sy - roll_arm * ry - r_eff * foy
-    tq_out[j, 2] += -a_j * sz - roll_arm * rz - r_eff * foz
-    return damping + d_t + d_r + d_o, fr_t + fr_r + fr_o
+    return (f_n * nx + ftx, f_n * ny + fty, f_n * nz + ftz,
+            -a_i * sx + roll_arm * rx + r_eff * fox, -a_i * sy + roll_arm * ry + r_eff * foy,
+            -a_i * sz + roll_arm * rz + r_eff * foz,
+            -a_j * sx - roll_arm * rx - r_eff * fox, -a_j * sy - roll_arm * ry - r_eff * foy,
+            -a_j * sz - roll_arm * rz - r_eff * foz,
+            damping + d_t + d_r + d_o, fr_t + fr_r + fr_o, s0x, s0y, s0z, s1x, s1y, s1z, s2x, s2y, s2z)

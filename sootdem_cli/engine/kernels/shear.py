@@ -24,7 +24,21 @@ from sootdem_cli.engine.jit import KERNEL
 @njit(**KERNEL, inline="always")
 def shear_mode(hist, slot, m, nx, ny, nz, vx, vy, vz, ux, uy, uz, wx, wy, wz, k, g, mu, phi, f_load, dt, torsion,
                limited, spring_first, signed_load):
-    """Advance spring ``hist[slot, m]``; return (f, damping power, friction loss over this step).
+    """Advance spring ``hist[slot, m]``; return (f, damping power, friction loss over this step): shear_step
+    on the stored spring, stored back."""
+    fx, fy, fz, damping, friction, sx, sy, sz = shear_step(
+        hist[slot, m, 0], hist[slot, m, 1], hist[slot, m, 2], nx, ny, nz, vx, vy, vz, ux, uy, uz, wx, wy, wz, k, g,
+        mu, phi, f_load, dt, torsion, limited, spring_first, signed_load)
+    hist[slot, m, 0] = sx
+    hist[slot, m, 1] = sy
+    hist[slot, m, 2] = sz
+    return fx, fy, fz, damping, friction
+
+
+@njit(**KERNEL, inline="always")
+def shear_step(sx, sy, sz, nx, ny, nz, vx, vy, vz, ux, uy, uz, wx, wy, wz, k, g, mu, phi, f_load, dt, torsion,
+               limited, spring_first, signed_load):
+    """Advance spring (sx, sy, sz); return (f, damping power, friction loss over this step, the new spring).
 
     The damping power is -f_damping . w with w the relative velocity predicted at the end of the step:
     the rate at which the dashpot takes energy out of the particles (the ledger integrates it).
@@ -40,9 +54,6 @@ def shear_mode(hist, slot, m, nx, ny, nz, vx, vy, vz, ux, uy, uz, wx, wy, wz, k,
     this step's increment, which a stick step then adds (the reference's explicit update); ``signed_load``
     uses the unclamped normal force as Coulomb load, so a negative load reverses friction (Q2).
     """
-    sx = hist[slot, m, 0]
-    sy = hist[slot, m, 1]
-    sz = hist[slot, m, 2]
     length2 = sx * sx + sy * sy + sz * sz
     if length2 > 0.0:
         proj = sx * nx + sy * ny + sz * nz
@@ -110,10 +121,7 @@ def shear_mode(hist, slot, m, nx, ny, nz, vx, vy, vz, ux, uy, uz, wx, wy, wz, k,
             # Energy taken from the relative motion that the spring does not keep is heat.
             friction = -(fx * vx + fy * vy + fz * vz) * dt + e_before - e_after
             damping = 0.0
-    hist[slot, m, 0] = sx
-    hist[slot, m, 1] = sy
-    hist[slot, m, 2] = sz
-    return fx, fy, fz, damping, friction
+    return fx, fy, fz, damping, friction, sx, sy, sz
 
 
 @njit(**KERNEL, inline="always")
