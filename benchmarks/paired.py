@@ -8,7 +8,9 @@ a stable folder, so numba's cache of its engine is reused from one call to the n
 it: a minute or two). Each repetition runs every deck with the base code and with this checkout's, alternately
 and as fresh `sootdem run` processes, so that a shared machine's load falls on both alike; a first warm-up
 pair is not counted. The table gives the median of each part of summary.json's "timings" and of the whole
-process. Numbers are printed, not asserted: on a shared 2-core machine pairs differ by 5-10 % run to run.
+process, and the time loop's particle-steps per second. ``--set`` passes deck overrides to every run (for
+instance ``--set run.threads=1 --set run.soft_interval=10``). Numbers are printed, not asserted: on a shared
+2-core machine pairs differ by 5-10 % run to run.
 """
 
 from __future__ import annotations
@@ -62,8 +64,10 @@ def run_once(tree: Path, deck: str, outdir: Path, t_tot: float, n_dumps: int, ov
                     f"run.n_dumps={n_dumps}", *[a for o in overrides for a in ("--set", o)]], env=env,
                    cwd=outdir.parent, check=False, capture_output=True)
     process = time.perf_counter() - t0
-    timings = json.loads((outdir / "summary.json").read_text())["timings"]
-    return {"process_s": process, **{k: float(timings[k]) for k in PARTS}}
+    summary = json.loads((outdir / "summary.json").read_text())
+    timings = summary["timings"]
+    return {"process_s": process, **{k: float(timings[k]) for k in PARTS},
+            "steps_per_s": float(summary["particle_steps_per_s"])}
 
 
 def main(argv=None) -> None:
@@ -92,10 +96,13 @@ def main(argv=None) -> None:
                     if rep > 0:  # the first pair warms (or compiles) both engines
                         results[(deck, name)].append(row)
     print(f"medians of {args.reps} pairs, t_tot = {args.t_tot:g} s, {args.n_dumps} dumps (wall s)")
-    print(f"{'deck':<22} {'code':<14} {'process':>8} " + " ".join(f"{k[:-2]:>9}" for k in PARTS))
+    print(f"{'deck':<22} {'code':<14} {'process':>8} " + " ".join(f"{k[:-2]:>9}" for k in PARTS)
+          + "  particle-steps/s (median; min-max)")
     for (deck, name), rows in results.items():
-        med = {k: statistics.median(r[k] for r in rows) for k in ("process_s", *PARTS)}
-        print(f"{deck:<22} {name:<14} {med['process_s']:8.2f} " + " ".join(f"{med[k]:9.3f}" for k in PARTS))
+        med = {k: statistics.median(r[k] for r in rows) for k in ("process_s", *PARTS, "steps_per_s")}
+        rates = [r["steps_per_s"] for r in rows]
+        print(f"{deck:<22} {name:<14} {med['process_s']:8.2f} " + " ".join(f"{med[k]:9.3f}" for k in PARTS)
+              + f"  {med['steps_per_s'] / 1e6:.2f} M; {min(rates) / 1e6:.2f}-{max(rates) / 1e6:.2f} M")
 
 
 if __name__ == "__main__":
