@@ -12,7 +12,8 @@ the springs are wound up by a warm-up of the kernel itself, so that every branch
 sees in a run (non-zero springs, a steady sign of each torsion spring). The forces accumulate unread; a
 digest of the springs, forces, torques and damping sum after a fixed count of calls (7 rounds of 20000 calls
 by default) tells whether two codes compute the same bits.
-Each process measures ``--rounds`` rounds of ``--calls`` calls; with ``--base`` the two codes run in
+Each process measures ``--rounds`` rounds of ``--calls`` calls, in CPU time of its thread (wall time, which a
+shared machine's other processes inflate whenever they take the core, is printed beside it); with ``--base`` the two codes run in
 alternate processes (``--pairs`` of them), so a shared machine's drift falls on both alike. Numbers are
 printed, not asserted.
 """
@@ -75,12 +76,15 @@ def measure(tree: Path, rounds: int, calls: int) -> dict:
     compile_s = time.perf_counter() - t0
     k = s["ij"].shape[0]
     per_neck = []
+    wall = []
     for _ in range(rounds):
         t0 = time.perf_counter()
+        c0 = time.thread_time()
         repeat(calls, *args)
-        per_neck.append((time.perf_counter() - t0) / (calls * k) * 1e9)
+        per_neck.append((time.thread_time() - c0) / (calls * k) * 1e9)
+        wall.append((time.perf_counter() - t0) / (calls * k) * 1e9)
     digest = hashlib.sha1(b"".join(s[key].tobytes() for key in ("hist", "f", "tq", "acc"))).hexdigest()[:12]
-    return {"necks": k, "ns_per_neck": per_neck, "compile_s": compile_s, "digest": digest}
+    return {"necks": k, "ns_per_neck": per_neck, "wall_ns_per_neck": wall, "compile_s": compile_s, "digest": digest}
 
 
 def asm_counts(tree: Path, keep: str | None = None) -> dict:
@@ -116,7 +120,8 @@ def child(tree: Path, rounds: int, calls: int) -> dict:
 
 
 def summary(name: str, values: list) -> str:
-    return f"{name:<16} min {min(values):6.2f}  median {statistics.median(values):6.2f} ns/neck ({len(values)} rounds)"
+    return (f"{name:<16} CPU time: min {min(values):6.2f}  median {statistics.median(values):6.2f} ns/neck "
+            f"({len(values)} rounds)")
 
 
 def main(argv=None) -> None:
@@ -144,14 +149,17 @@ def main(argv=None) -> None:
         label, tree = base_tree(args.base)
         trees = {label: tree, **trees}
     results = {name: [] for name in trees}
+    walls = {name: [] for name in trees}
     for _ in range(args.pairs if args.base else 1):
         for name, tree in trees.items():
             row = child(tree, args.rounds, args.calls)
             results[name] += row["ns_per_neck"]
-            print(f"{name:<16} {row['necks']} necks: " + " ".join(f"{t:.2f}" for t in row["ns_per_neck"])
+            walls[name] += row["wall_ns_per_neck"]
+            print(f"{name:<16} {row['necks']} necks, CPU ns/neck: " + " ".join(f"{t:.2f}" for t in row["ns_per_neck"])
                   + f"  (state after the calls: sha1 {row['digest']})", flush=True)
     for name, values in results.items():
-        print(summary(name, values))
+        print(summary(name, values) + f"; wall: min {min(walls[name]):.2f}, median "
+              f"{statistics.median(walls[name]):.2f}")
 
 
 if __name__ == "__main__":
