@@ -399,8 +399,10 @@ def hamaker_approach(soft_interval, steps=10000, samples=12):
     1.4 nm (just above h0) in 1.2e5 steps. Returns the simulation and its samples (distance, KE, -dU)."""
     A, h0, rc = 1e-19, 1e-9, 1e-6
     x = np.array([[0.0, 0.0, 0.0], [0.0, 2.5 * R, 0.0]])
-    sim = Simulation(make_scene({"run": {"dt": 1e-13, "soft_interval": soft_interval}, "contact": {},
-                                 "vdw": {"A": A, "h0": h0, "cutoff": rc}}, x, fixed=[0, 1]))
+    # The unsplit impulse integrator (run.soft_split = 0): the split would take the last nanometres of the
+    # approach out of the impulses (tests/test_soft_split.py).
+    sim = Simulation(make_scene({"run": {"dt": 1e-13, "soft_interval": soft_interval, "soft_split": 0.0},
+                                 "contact": {}, "vdw": {"A": A, "h0": h0, "cutoff": rc}}, x, fixed=[0, 1]))
     u0 = hamaker_energy(2.5 * R, R, R, A, h0, rc)
     out = []
     for _ in range(samples):

@@ -107,7 +107,8 @@ SCENES: dict[str, tuple[str, list[str]]] = {
     "wet_substrate": ("restructure_example", ["coating.wet_substrate=true", "substrate.size=7e-7"]),
     "breaking_thresholds": ("restructure_example", ["neck.psi_n=1e-16", "neck.psi_t=2e-16"]),
     "reference_physics": ("deposit_example", ['model.physics="reference"']),
-    "soft_table": ("restructure_example", ["run.soft_table=4096", "run.soft_interval=5"]),
+    # (Pinned before run.soft_split existed: its packed vector has no split gap.)
+    "soft_table": ("restructure_example", ["run.soft_table=4096", "run.soft_interval=5", "run.soft_split=0.0"]),
 }
 
 

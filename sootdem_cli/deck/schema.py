@@ -68,6 +68,10 @@ _RUN = make_table("run", "time integration, dumps, neighbour lists", [
          "pair and surface) every k steps as k-fold impulses, the contacts and necks every step (impulse "
          "r-RESPA; 1 = every step, plain velocity Verlet). The error it costs is measured by `sootdem study` "
          "(docs/accuracy.md)", Range(1), unit="steps"),
+    real_key("run", "soft_split", "m", None, "with soft_interval > 1: surface gap below which the soft forces act "
+          "at every step, switched smoothly to the impulses beyond it, so that the steep van der Waals force near "
+          "contact and the forces on touching and necked pairs do not jolt the stiff springs (default 0.1 r_part; "
+          "0 = every soft force as an impulse)", GE0),
     str_key("run", "dashpot", "lagged", "velocity the dashpots act on: the half-step one (the reference's "
          "leapfrog, first order, stable for nu dt < 2) or the one predicted at the end of the step "
          "(second order, stable for nu dt < 1)", ("lagged", "predicted")),

@@ -25,7 +25,7 @@ from sootdem_cli.engine.kernels.facets import (closest_point_body, closest_point
                                                surface_hamaker_force)
 from sootdem_cli.engine.kernels.pair import add_pair_force, spring_pair, unit_normal
 from sootdem_cli.engine.kernels.shear import release_springs
-from sootdem_cli.engine.neighbors import BONDED, NEAR, TOUCHING
+from sootdem_cli.engine.neighbors import BONDED, NEAR, SPLIT_NEAR, TOUCHING
 
 # Per-primary state bit of each rigid body (EngineState.body_touch).
 BODY_TOUCHING = np.uint8(1)
@@ -33,22 +33,43 @@ BODY_TOUCHING = np.uint8(1)
 _NO_SPHERE = np.zeros(4)
 
 
+@njit(**KERNEL, inline="always")
+def soft_split_weight(gap, split):
+    """Share of a soft force that acts at every step when the soft forces are split by distance
+    (run.soft_split): 1 up to contact, a quintic smoothstep down to 0 at the gap ``split``, 0 beyond.
+
+    The far share (1 - weight) goes to the multiple-time-stepping impulses. Either share is a function of
+    the centre distance alone along the line of centres, so each is conservative (the integrator stays
+    symplectic), and the far share is smooth with a bounded stiffness: the 1/gap^2 growth of van der Waals near
+    contact and the saturated forces of touching and necked pairs are in the every-step share."""
+    if gap <= 0.0:
+        return 1.0
+    if gap >= split:
+        return 0.0
+    u = gap / split
+    return 1.0 - u * u * u * (10.0 + u * (6.0 * u - 15.0))
+
+
 @njit(**KERNEL)
 def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt, soft_weight, f_out, fs_out,
               tq_out, acc, cnt):
     """Contacts of rows lo..hi-1 into ``f_out``, and, unless ``soft_weight`` is 0 (a step between two
-    multiple-time-stepping impulses), their soft pair forces into ``fs_out``, without the weight."""
+    multiple-time-stepping impulses), their soft pair forces into ``fs_out``, without the weight.
+
+    With the soft forces split by distance (P[SOFT_SPLIT] > 0), the share of the soft force of a pair closer
+    than the split gap (soft_split_weight) goes to ``f_out`` at every step instead, the rest to ``fs_out``."""
     use_contact = (flags & p.EFF_CONTACT) != 0
-    use_vdw = soft_weight != 0.0 and (flags & p.EFF_VDW) != 0
-    use_coat = soft_weight != 0.0 and (flags & p.EFF_COAT_PAIR) != 0
-    soft = use_vdw or use_coat
+    has_vdw = (flags & p.EFF_VDW) != 0
+    has_coat = (flags & p.EFF_COAT_PAIR) != 0
+    soft = soft_weight != 0.0 and (has_vdw or has_coat)
+    split = P[p.SOFT_SPLIT] if has_vdw or has_coat else 0.0
     A = P[p.VDW_A]
     h0 = P[p.VDW_H0]
-    rc_vdw2 = P[p.VDW_RC] ** 2 if use_vdw else -1.0
+    rc_vdw2 = P[p.VDW_RC] ** 2 if has_vdw else -1.0
     fmax = P[p.COAT_FMAX]
     dc = P[p.COAT_CUT]
     rate = P[p.COAT_RATE]
-    rc_coat2 = P[p.COAT_RC] ** 2 if use_coat else -1.0
+    rc_coat2 = P[p.COAT_RC] ** 2 if has_coat else -1.0
     cut2 = max(rc_vdw2, rc_coat2)
     use_table = soft and (flags & p.SOFT_TABLE) != 0
     t_s0 = P[p.TABLE_S0]
@@ -66,20 +87,30 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
         ri = radius[i]
         for s in range(row_start[i], row_start[i + 1]):
             st = pstate[s]
-            if not soft and (st & (NEAR | BONDED)) != NEAR:
-                # Contacts only (a step between two soft impulses, or no soft forces at all): pairs too far
-                # to touch before the next rebuild, and necks (neck_range), are skipped unread.
-                continue
+            if not soft:
+                # A step between two soft impulses, or no soft forces at all: pairs too far to touch (or, split,
+                # to come inside the split gap) before the next rebuild, and necks (neck_range), are skipped
+                # unread.
+                if split > 0.0:
+                    if (st & SPLIT_NEAR) == 0:
+                        continue
+                elif (st & (NEAR | BONDED)) != NEAR:
+                    continue
             j = nbr[s]
             dx = xi0 - x[j, 0]
             dy = xi1 - x[j, 1]
             dz = xi2 - x[j, 2]
             d2 = dx * dx + dy * dy + dz * dz
             rsum = ri + radius[j]
-            if d2 >= cut2 and d2 >= rsum * rsum and (st & TOUCHING) == 0:
+            reach = rsum + split
+            if soft:
+                if d2 >= cut2 and d2 >= rsum * rsum and (st & TOUCHING) == 0:
+                    continue
+            elif d2 >= reach * reach and (st & TOUCHING) == 0:
                 continue
-            if use_table and d2 >= t_s0 and (st & TOUCHING) == 0:
-                # Beyond contact and saturation the soft forces are one smooth function of d^2: no sqrt.
+            if use_table and d2 >= t_s0 and (st & TOUCHING) == 0 and d2 >= reach * reach:
+                # Beyond contact, saturation and the split gap the soft forces are one smooth function of
+                # d^2: no sqrt.
                 u = (d2 - t_s0) * t_inv
                 k = min(int(u), t_last - 1)
                 fcd = P[p.N_P + k] + (u - k) * (P[p.N_P + k + 1] - P[p.N_P + k])
@@ -105,6 +136,10 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
                     fric += release_springs(hist, s, P[p.CONTACT + p.K_T], P[p.CONTACT + p.K_R],
                                             P[p.CONTACT + p.K_O])
                     pstate[s] = st & ~TOUCHING
+            gap = d - rsum
+            near = split > 0.0 and gap < split
+            if not (soft or near):
+                continue
             fc = 0.0
             if d2 < rc_vdw2:
                 fc += hamaker_force(d, ri, radius[j], A, h0)
@@ -112,7 +147,11 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
             if d2 < rc_coat2:
                 fc += coating_force(d, fmax, dc, rate)
                 n_coat += 1
-            if fc != 0.0:
+            if near:
+                fn = soft_split_weight(gap, split) * fc
+                add_pair_force(f_out, i, j, -fn * nx, -fn * ny, -fn * nz)
+                fc -= fn
+            if soft and fc != 0.0:
                 add_pair_force(fs_out, i, j, -fc * nx, -fc * ny, -fc * nz)
     acc[p.A_DAMP] += damp
     acc[p.A_FRIC] += fric
@@ -127,12 +166,14 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
     """One rigid body (translated by oz along z, moving at vfz) acting on primaries lo..hi-1.
 
     Its soft forces (van der Waals, wetted-substrate coating) go to ``fs`` like the pair ones, unless
-    ``soft_weight`` is 0 (not evaluated). A step without them needs only the contacts: primaries farther than their radius
-    from the body's bounding box, and not touching it, cannot touch it and are skipped.
+    ``soft_weight`` is 0 (not evaluated), and, split by distance (P[SOFT_SPLIT] > 0), their share within the
+    split gap of the surface to ``f`` at every step (soft_split_weight). A step without them needs only the
+    contacts (and the split's near share): primaries farther than their radius (plus the split gap) from the
+    body's bounding box, and not touching it, are skipped.
     """
-    use_vdw = use_vdw and soft_weight != 0.0
-    use_coat = use_coat and soft_weight != 0.0
-    skip_far = not (use_vdw or use_coat)
+    split = P[p.SOFT_SPLIT] if use_vdw or use_coat else 0.0
+    full = soft_weight != 0.0 and (use_vdw or use_coat)
+    skip_far = not full
     lo0 = lo1 = lo2 = np.inf
     hi0 = hi1 = hi2 = -np.inf
     if skip_far:
@@ -151,13 +192,14 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
     soft_fz = 0.0
     n_eval = 0
     area_test = (flags & p.REF_TRIANGLE) != 0
-    per_facet = (flags & p.REF_FACET_VDW) != 0 and (use_vdw or use_coat)
+    per_facet = (flags & p.REF_FACET_VDW) != 0 and (full or split > 0.0)
     for i in range(lo, hi):
         if skip_far and (touch[i] & BODY_TOUCHING) == 0:
             ex = max(lo0 - x[i, 0], 0.0, x[i, 0] - hi0)
             ey = max(lo1 - x[i, 1], 0.0, x[i, 1] - hi1)
             ez = max(lo2 - x[i, 2], 0.0, x[i, 2] - hi2)
-            if ex * ex + ey * ey + ez * ez >= radius[i] * radius[i]:
+            reach = radius[i] + split
+            if ex * ex + ey * ey + ez * ez >= reach * reach:
                 continue
         qx, qy, qz, dist = closest_point_body(x[i, 0], x[i, 1], x[i, 2], tris, 0.0, 0.0, oz, area_test)
         r = radius[i]
@@ -178,47 +220,68 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
         elif touch[i] & BODY_TOUCHING:
             fric += release_springs(hist, i, P[base + p.K_T], P[base + p.K_R], P[base + p.K_O])
             touch[i] &= ~BODY_TOUCHING
-        f[i, 0] += fx
-        f[i, 1] += fy
-        f[i, 2] += fz
-        contact_fz += fz
         if per_facet:
-            # The reference: every facet pulls on its own, from its own closest point (model.md §8.2).
             gx = 0.0
             gy = 0.0
             gz = 0.0
+            # The reference: every facet pulls on its own, from its own closest point (model.md §8.2).
             for t in range(tris.shape[0]):
                 cx_, cy_, cz_ = closest_point_facet(x[i, 0], x[i, 1], x[i, 2], tris, t, 0.0, 0.0, oz, area_test)
                 ex = x[i, 0] - cx_
                 ey = x[i, 1] - cy_
                 ez = x[i, 2] - cz_
                 dist_t = math.sqrt(ex * ex + ey * ey + ez * ez)
+                near = split > 0.0 and dist_t - r < split
+                if not (full or near):
+                    continue
                 mx, my, mz = unit_normal(ex, ey, ez, dist_t)
                 fa = 0.0
                 if use_vdw:
                     fa += surface_hamaker_force(dist_t - r, r, A, h0)
                 if use_coat:
                     fa += coating_force(dist_t, coat_fmax, coat_cut, coat_rate)
+                if near:
+                    fn = soft_split_weight(dist_t - r, split) * fa
+                    fx -= fn * mx
+                    fy -= fn * my
+                    fz -= fn * mz
+                    fa -= fn
                 gx -= fa * mx
                 gy -= fa * my
                 gz -= fa * mz
-            fs[i, 0] += gx
-            fs[i, 1] += gy
-            fs[i, 2] += gz
-            soft_fz += gz
+            if full:
+                fs[i, 0] += gx
+                fs[i, 1] += gy
+                fs[i, 2] += gz
+                soft_fz += gz
             work += (fz + soft_weight * gz) * vfz
         else:
             fa = 0.0
-            if use_vdw:
-                fa += surface_hamaker_force(dist - r, r, A, h0)
-            if use_coat:
-                fa += coating_force(dist, coat_fmax, coat_cut, coat_rate)
-            fs[i, 0] -= fa * nx
-            fs[i, 1] -= fa * ny
-            fs[i, 2] -= fa * nz
-            soft_fz -= fa * nz
+            near = split > 0.0 and dist - r < split
+            if full or near:
+                if use_vdw:
+                    fa += surface_hamaker_force(dist - r, r, A, h0)
+                if use_coat:
+                    fa += coating_force(dist, coat_fmax, coat_cut, coat_rate)
+                if near:
+                    fn = soft_split_weight(dist - r, split) * fa
+                    fx -= fn * nx
+                    fy -= fn * ny
+                    fz -= fn * nz
+                    fa -= fn
+                if full:
+                    fs[i, 0] -= fa * nx
+                    fs[i, 1] -= fa * ny
+                    fs[i, 2] -= fa * nz
+                    soft_fz -= fa * nz
+                else:
+                    fa = 0.0
             # A moving body does work on the system at the rate (force on the primaries) . (body velocity).
             work += (fz - soft_weight * fa * nz) * vfz
+        f[i, 0] += fx
+        f[i, 1] += fy
+        f[i, 2] += fz
+        contact_fz += fz
         n_eval += 1
     acc[p.A_DAMP] += damp
     acc[p.A_FRIC] += fric

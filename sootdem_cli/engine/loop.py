@@ -53,13 +53,21 @@ def contact_reach(P, IP):
 
 
 @njit(**KERNEL)
+def split_reach(P, IP):
+    """Surface gap within which a pair may come inside run.soft_split before the next rebuild
+    (neighbors.SPLIT_NEAR); -1 when the soft forces are not split."""
+    return contact_reach(P, IP) + P[p.SOFT_SPLIT] if P[p.SOFT_SPLIT] > 0.0 else -1.0
+
+
+@njit(**KERNEL)
 def rebuild_lists(particles, pairs, necks, params, n_chunks):
     """New neighbour list (history carried) from the current positions, which become the reference of the
     skin test."""
     x = particles.x
     P = params.P
     row_start, nbr, hist, pstate, chunk_rows = build(x, particles.radius, P[p.LIST_RADIUS],
-                                                     contact_reach(P, params.IP), pairs.row_start, pairs.nbr,
+                                                     contact_reach(P, params.IP), split_reach(P, params.IP),
+                                                     pairs.row_start, pairs.nbr,
                                                      pairs.hist, pairs.pstate, necks.ij, necks.alive, n_chunks)
     particles.x_ref[:, :] = x
     return Pairs(row_start, nbr, hist, pstate, chunk_rows)

@@ -19,6 +19,10 @@ TOUCHING = np.uint8(2)
 # The pair's surface gap was below the build's ``near_gap`` (the skin) at the last rebuild: only such pairs
 # can touch before the next one, so a step that evaluates contacts alone skips the others unread.
 NEAR = np.uint8(4)
+# The pair's surface gap was below the build's ``split_gap`` (skin + run.soft_split) at the last rebuild: only
+# such pairs can come within the split gap before the next one, where the near part of the soft forces acts
+# at every step (multiple time stepping split by distance, forces.soft_split_weight).
+SPLIT_NEAR = np.uint8(8)
 
 
 # Most cells along one axis: keeps the linear cell key far from int64 overflow whatever the extent.
@@ -146,7 +150,7 @@ def _chunks(row_start, n_chunks):
 
 
 @njit(**KERNEL)
-def _mark_near(x, radius, row_start, nbr, near_gap, state):
+def _mark_near(x, radius, row_start, nbr, near_gap, split_gap, state):
     n = row_start.shape[0] - 1
     for i in range(n):
         for s in range(row_start[i], row_start[i + 1]):
@@ -154,15 +158,22 @@ def _mark_near(x, radius, row_start, nbr, near_gap, state):
             dx = x[i, 0] - x[j, 0]
             dy = x[i, 1] - x[j, 1]
             dz = x[i, 2] - x[j, 2]
-            reach = radius[i] + radius[j] + near_gap
-            if dx * dx + dy * dy + dz * dz < reach * reach:
+            d2 = dx * dx + dy * dy + dz * dz
+            rsum = radius[i] + radius[j]
+            reach = rsum + near_gap
+            if d2 < reach * reach:
                 state[s] |= NEAR
+            split_reach = rsum + split_gap
+            if split_gap >= 0.0 and d2 < split_reach * split_reach:
+                state[s] |= SPLIT_NEAR
 
 
 @njit(**KERNEL)
-def build(x, radius, radius_list, near_gap, old_start, old_nbr, old_hist, old_state, neck_ij, neck_alive, n_chunks):
+def build(x, radius, radius_list, near_gap, split_gap, old_start, old_nbr, old_hist, old_state, neck_ij, neck_alive,
+          n_chunks):
     """A new half list of every pair closer than ``radius_list`` (centre distance), history carried over;
-    pairs whose surface gap is below ``near_gap`` are marked NEAR (inf marks every pair).
+    pairs whose surface gap is below ``near_gap`` are marked NEAR, below ``split_gap`` SPLIT_NEAR (inf marks
+    every pair; a negative split_gap none).
 
     Returns (row_start, nbr, hist, state, chunk_rows).
     """
@@ -194,7 +205,7 @@ def build(x, radius, radius_list, near_gap, old_start, old_nbr, old_hist, old_st
             s = find_slot(row_start, nbr, neck_ij[k, 0], neck_ij[k, 1])
             if s >= 0:
                 state[s] |= BONDED
-    _mark_near(x, radius, row_start, nbr, near_gap, state)
+    _mark_near(x, radius, row_start, nbr, near_gap, split_gap, state)
     return row_start, nbr, hist, state, _chunks(row_start, n_chunks)
 
 

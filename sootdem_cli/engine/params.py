@@ -60,6 +60,9 @@ TABLE_S0 = 90
 TABLE_S1 = 91
 TABLE_INV_DS = 92
 NECK_REACH = 93      # run.r_verlet: how far the reference's necks act (REF_NECK_REACH)
+# Multiple time stepping split by distance (run.soft_split): below this surface gap the soft forces act at
+# every step, switched smoothly to the impulses beyond it (forces.soft_split_weight); 0: no split.
+SOFT_SPLIT = 94
 # Slots an effect that plugs in through the registry alone (engine/effects/, "field" effects) takes for its
 # parameters: each picks the next free ones in its own module; tests/test_effects.py checks they never overlap.
 EXTENSION_SLOTS = range(96, 128)

@@ -20,7 +20,9 @@ Ladders (``knobs`` overrides each; an empty list skips one):
            skin between rebuilds are missed, the reference's accuracy/cost trade;
   cutoff   centre-distance cutoff of the van der Waals and coating pair forces, in r_part;
   soft     run.soft_interval: the soft pair forces evaluated every k steps as k-fold impulses (multiple
-           time stepping, impulse r-RESPA), with the reference cutoff;
+           time stepping, impulse r-RESPA), with the reference cutoff and the default run.soft_split;
+  split    run.soft_split, in r_part, crossed with the soft intervals: the surface gap below which the soft
+           forces act at every step instead (0: every soft force as an impulse);
   combined the cheapest dt within tol with the cheapest neighbour list, cutoff and soft interval within tol, since dt
            and a period in steps interact (a longer step covers more distance per rebuild).
 The skin, period, cutoff and soft ladders run at the deck's own dt and dashpot (``knob_dt = "deck"``, about 4x
@@ -68,6 +70,7 @@ DEFAULT_KNOBS: dict[str, Any] = {
     "period": (1, 5, 20, 100, 500),
     "cutoff": (3.0, 4.0, 5.0, 7.0),
     "soft": (2, 5, 10, 20),
+    "split": (0.0, 0.25),
     "combined": True,
     "deck": True,
     "knob_dt": "deck",
@@ -158,6 +161,7 @@ class Setting:
     period: int | None
     cutoff: float | None
     soft_interval: int = 1
+    soft_split: float | None = None  # m; None: the deck's (or its default)
     status: str = "pending"         # ok | refused | failed
     reason: str = ""
     runs: list = field(default_factory=list)
@@ -167,9 +171,10 @@ class Setting:
         self.dt = _round(self.dt)
         self.skin = _round(self.skin)
         self.cutoff = _round(self.cutoff) if self.cutoff is not None else None
+        self.soft_split = _round(self.soft_split) if self.soft_split is not None else None
 
     def key(self) -> tuple:
-        return (self.dt, self.dashpot, self.skin, self.period, self.cutoff, self.soft_interval)
+        return (self.dt, self.dashpot, self.skin, self.period, self.cutoff, self.soft_interval, self.soft_split)
 
     def knob_overrides(self, cutoff_key: str | None) -> list[str]:
         out = [f"run.dt={self.dt!r}", f'run.dashpot="{self.dashpot}"', f"run.skin={self.skin!r}",
@@ -178,6 +183,8 @@ class Setting:
             out.append(f"run.neighbor_update_period={self.period}")
         if cutoff_key is not None and self.cutoff is not None:
             out.append(f"{cutoff_key}={self.cutoff!r}")
+        if self.soft_split is not None:
+            out.append(f"run.soft_split={self.soft_split!r}")
         return out
 
 
@@ -346,6 +353,10 @@ def run_study(deck_path, outdir, *, t_tot: float | None = None, tol: float = 0.0
     period_deck = deck.get("run", "neighbor_update_period")
     dashpot_deck = deck.get("run", "dashpot", "lagged")
     soft_deck = int(deck.get("run", "soft_interval", 1) or 1)
+    split_deck = deck.get("run", "soft_split")
+    # The soft ladder runs at the deck's split gap (or the default one), the split ladder at its own.
+    from sootdem_cli.scene.build import SOFT_SPLIT_R
+    split_soft = float(split_deck) if split_deck is not None else SOFT_SPLIT_R * r
 
     dt_ref = REF_DT_FACTOR * min(dt_deck, rep["safe_dt"])
     dashpot_ref = "predicted" if nu_max * dt_ref < 1.0 else "lagged"
@@ -379,7 +390,8 @@ def run_study(deck_path, outdir, *, t_tot: float | None = None, tol: float = 0.0
         knob_base = Setting("dt deck", "dt", dt_deck, dashpot_deck, skin_deck, None, cutoff_ref)
     if kn["deck"]:
         lad.add(Setting("deck (as given)", "deck", dt_deck, dashpot_deck, skin_deck,
-                        int(period_deck) if period_deck else None, cutoff_deck, soft_deck))
+                        int(period_deck) if period_deck else None, cutoff_deck, soft_deck,
+                        float(split_deck) if split_deck is not None else None))
     for dash in kn["dashpot"]:
         if dash != dashpot_ref:
             lad.add(Setting(f"dt ref {dash}", "dashpot", dt_ref, dash, skin_deck, None, cutoff_ref))
@@ -406,7 +418,12 @@ def run_study(deck_path, outdir, *, t_tot: float | None = None, tol: float = 0.0
             for k in kn["soft"]:
                 if int(k) > 1:
                     out.append(Setting(f"soft every {int(k)}", "soft", dt, dash, skin_deck, None, cutoff_ref,
-                                       int(k)))
+                                       int(k), split_soft))
+            for k in kn["soft"]:
+                for g_r in kn["split"]:
+                    if int(k) > 1:
+                        out.append(Setting(f"soft every {int(k)}, split {_fmt_r(g_r)} r", "split", dt, dash,
+                                           skin_deck, None, cutoff_ref, int(k), float(g_r) * r))
         return out
 
     notes = []
@@ -483,7 +500,8 @@ def run_study(deck_path, outdir, *, t_tot: float | None = None, tol: float = 0.0
                                "dashpot": s.dashpot, "skin": s.skin, "skin_r": s.skin / r,
                                "neighbor_update_period": s.period, "cutoff": s.cutoff,
                                "cutoff_r": s.cutoff / r if s.cutoff is not None else None,
-                               "soft_interval": s.soft_interval,
+                               "soft_interval": s.soft_interval, "soft_split": s.soft_split,
+                               "soft_split_r": s.soft_split / r if s.soft_split is not None else None,
                                "overrides": s.knob_overrides(cutoff_key), "status": s.status,
                                "reason": s.reason, "n_runs": len(s.runs), "runs": s.runs}
         if s.status != "ok":
@@ -578,7 +596,7 @@ def _combined(rows: list[dict], lad: _Ladder, ref: Setting, cutoff_ref, skin_ref
 
     dt_row = fastest(("dt", "dashpot"))
     parts = {"dt": dt_row} if dt_row is not None and dt_row["dt"] > ref.dt else {}
-    for part, knobs in (("list", ("skin", "period")), ("cutoff", ("cutoff",)), ("soft", ("soft",))):
+    for part, knobs in (("list", ("skin", "period")), ("cutoff", ("cutoff",)), ("soft", ("soft", "split"))):
         row = fastest(knobs)
         if row is not None:
             parts[part] = row
@@ -593,8 +611,9 @@ def _combined(rows: list[dict], lad: _Ladder, ref: Setting, cutoff_ref, skin_ref
                         else (skin_ref, None))
         cutoff = parts["cutoff"]["cutoff"] if "cutoff" in use else cutoff_ref
         soft = parts["soft"]["soft_interval"] if "soft" in use else 1
+        split = parts["soft"]["soft_split"] if "soft" in use else None
         name = "combined: " + " + ".join(parts[u]["name"] for u in use)
-        return Setting(name, "combined", dt, dash, skin, period, cutoff, soft)
+        return Setting(name, "combined", dt, dash, skin, period, cutoff, soft, split)
 
     out = []
     others = [u for u in ("list", "cutoff", "soft") if u in parts]
@@ -634,12 +653,20 @@ def _nlist(row: dict) -> str:
     return f"skin {row['skin_r']:.3g}r"
 
 
+def _split(row: dict) -> str:
+    """The split gap of a row, in r_part ("-": no multiple time stepping; "deck": the deck's own)."""
+    if row.get("soft_interval", 1) <= 1:
+        return "-"
+    return f"{row['soft_split_r']:.3g}" if row.get("soft_split_r") is not None else "deck"
+
+
 def format_table(result: dict) -> str:
     """The study as a plain-text table (what `sootdem study` prints and writes to study.txt)."""
     labels = [o["label"] for o in result["observables"]]
     unit = result["stability"]["dt_unit"]
     w = max([len(r["name"]) for r in result["settings"]] + [18])
-    head = (f"{'setting':<{w}} {'dt/' + unit:>9} {'dashpot':<9} {'nlist':<11} {'rc/r':>5} {'soft':>4} {'wall s':>8} "
+    head = (f"{'setting':<{w}} {'dt/' + unit:>9} {'dashpot':<9} {'nlist':<11} {'rc/r':>5} {'soft':>4} {'gap/r':>5} "
+            f"{'wall s':>8} "
             f"{'speed-up':>8} {'max err':>8} " + " ".join(f"{lab:>9}" for lab in labels)
             + f" {'E-bal':>8}  verdict")
     lines = [f"sootdem study: {result['deck']} ({result['mode']}, t_tot = {result['t_tot']:.3g} s, "
@@ -647,12 +674,12 @@ def format_table(result: dict) -> str:
              f"critical step dt_c = {result['stability']['dt_crit']:.3g} s ({result['stability']['stiffest']}), "
              f"safe dt = {result['stability']['safe_dt']:.3g} s", "", head, "-" * len(head)]
     noise = result["noise"]
-    lines.append(f"{'noise (2 spread)':<{w}} {'':>9} {'':<9} {'':<11} {'':>5} {'':>4} {'':>8} {'':>8} {'':>8} "
+    lines.append(f"{'noise (2 spread)':<{w}} {'':>9} {'':<9} {'':<11} {'':>5} {'':>4} {'':>5} {'':>8} {'':>8} {'':>8} "
                  + " ".join(f"{_e(noise[lab]['threshold']):>9}" for lab in labels))
     for row in result["settings"]:
         rc = f"{row['cutoff_r']:.3g}" if row["cutoff_r"] is not None else "-"
         lead = (f"{row['name']:<{w}} {row['dt_fraction']:>9.3g} {row['dashpot']:<9} {_nlist(row):<11} "
-                f"{rc:>5} {row.get('soft_interval', 1):>4}")
+                f"{rc:>5} {row.get('soft_interval', 1):>4} {_split(row):>5}")
         if row["status"] != "ok":
             lines.append(f"{lead} {'':>8} {'':>8} {'':>8} " + " ".join(f"{'':>9}" for _ in labels)
                          + f" {'':>8}  {row['status']}: {_short(row['reason'])}")
@@ -696,7 +723,7 @@ def format_table(result: dict) -> str:
 def _write_csv(path: Path, result: dict) -> None:
     labels = [o["label"] for o in result["observables"]]
     cols = ["setting", "knob", "status", "reason", "dt_s", "dt_fraction", "dashpot", "skin_m",
-            "neighbor_update_period", "cutoff_m", "soft_interval", "n_runs", "wall_s", "wall_std_s", "engine_s", "speedup",
+            "neighbor_update_period", "cutoff_m", "soft_interval", "soft_split_m", "n_runs", "wall_s", "wall_std_s", "engine_s", "speedup",
             "max_error", "accurate", "within_tol", "pareto", "suggested", "energy_balance_error"]
     cols += [f"{k}_{lab}" for lab in labels for k in ("mean", "error", "noise")]
     cols.append("overrides")
@@ -707,7 +734,7 @@ def _write_csv(path: Path, result: dict) -> None:
             ok = row["status"] == "ok"
             line = [row["name"], row["knob"], row["status"], row["reason"], row["dt"], row["dt_fraction"],
                     row["dashpot"], row["skin"], row["neighbor_update_period"] or "", row["cutoff"] or "",
-                    row.get("soft_interval", 1), row["n_runs"]]
+                    row.get("soft_interval", 1), row.get("soft_split"), row["n_runs"]]
             line += [row[k] if ok else "" for k in ("wall_s", "wall_std_s", "engine_s", "speedup", "max_error",
                                                      "accurate", "within_tol")]
             line += [row.get("pareto", False), row.get("suggested", False),
@@ -737,7 +764,8 @@ def _plot(path: Path, result: dict) -> None:
     ax = fig.add_subplot(111)
     markers = {"reference": ("k", "s"), "deck": ("tab:purple", "D"), "dt": ("tab:blue", "o"),
                "dashpot": ("tab:cyan", "o"), "skin": ("tab:green", "^"), "period": ("tab:orange", "v"),
-               "cutoff": ("tab:red", "<"), "soft": ("tab:pink", ">"), "combined": ("tab:brown", "P")}
+               "cutoff": ("tab:red", "<"), "soft": ("tab:pink", ">"), "split": ("tab:olive", "v"),
+               "combined": ("tab:brown", "P")}
     for knob, (color, marker) in markers.items():
         sel = [r for r in rows if r["knob"] == knob]
         if sel:

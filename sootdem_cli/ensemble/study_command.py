@@ -40,6 +40,8 @@ def study_cmd(deck_path: Path, outdir: Path | None, t_tot: float | None, tol: fl
       period    fixed neighbour-list rebuild every 1 ... 500 steps (can miss pairs)
       cutoff    3 ... 7 r_part for the van der Waals and coating pair forces
       soft      van der Waals and coating forces every 2 ... 20 steps (multiple time stepping)
+      split     with each soft interval, the surface gap (0, 0.25 r_part) below which the soft
+                forces act at every step instead (run.soft_split; the soft ladder: its default)
       combined  the cheapest accurate dt, neighbour list, cutoff and soft interval together
     The scenes are chaotic, so each setting runs from --noise starts displaced by 1e-15 m
     (generate: different rng seeds) and mean observables are compared; a setting is

@@ -15,6 +15,10 @@ from sootdem_cli.engine.neighbors import list_radius
 from sootdem_cli.scene.scene import Scene, new_parameter_vectors
 
 
+# Default run.soft_split, in r_part (docs/accuracy.md, "Multiple time stepping split by distance").
+SOFT_SPLIT_R = 0.1
+
+
 def pair_cutoff(tables: dict, r_part: float) -> float:
     """Centre-distance cutoff of the soft pair forces: vdw.cutoff, else run.r_verlet (the reference), else 5 r."""
     run = tables.get("run", {})
@@ -44,6 +48,9 @@ def pack_parameters(tables: dict, r_part: float, max_radius: float | None = None
     period = run.get("neighbor_update_period")
     IP[p.REBUILD_PERIOD] = int(period) if period else 0
     IP[p.SOFT_INTERVAL] = int(value(tables, TABLES["run"], "soft_interval") or 1)
+    if IP[p.SOFT_INTERVAL] > 1:
+        split = run.get("soft_split")
+        P[p.SOFT_SPLIT] = float(split) if split is not None else SOFT_SPLIT_R * r_part
     if run.get("dashpot", "lagged") != "predicted":
         flags |= p.LAGGED_DASHPOTS
     # How far the reference's necks reach: its neighbour-list radius (model.neck_reach).
