@@ -155,3 +155,39 @@ def test_region_falls_back_to_one_thread_when_its_threads_do_not_run_together():
     assert sim.run(200) == 200
     for name, array in team.state.arrays().items():
         np.testing.assert_array_equal(array, sim.state.arrays()[name], err_msg=name)
+
+
+def test_neck_chunks_follow_the_rows_of_the_pair_chunks():
+    """Necks in the order of their first primary are split where the pair chunks' rows are, so that a chunk
+    writes no row before its first one; a list in another order gets equal shares."""
+    from sootdem_cli.engine.neighbors import align_neck_chunks
+
+    scene = restructure_scene()
+    sim = Simulation(scene, threads=2)
+    state = sim.state
+    assert state.scratch.aligned[0] == 1
+    first = state.necks.ij.min(axis=1)
+    rows, chunks = state.pairs.chunk_rows, state.necks.chunks
+    for c in range(2):
+        assert np.all((first[chunks[c]:chunks[c + 1]] >= rows[c]) & (first[chunks[c]:chunks[c + 1]] < rows[c + 1]))
+    shuffled = np.ascontiguousarray(state.necks.ij[::-1])
+    out = np.zeros(3, np.int64)
+    assert align_neck_chunks(shuffled, rows, out) == 0
+    assert list(out) == [0, len(shuffled) // 2, len(shuffled)]
+
+
+def test_aligned_neck_chunks_skip_only_zeros():
+    """With the necks aligned, a chunk clears and the sums read only the rows and buffers that can hold a force:
+    the same bits as clearing and summing every buffer."""
+    scene = restructure_scene()
+    runs = []
+    for aligned in (1, 0):
+        sim = Simulation(scene, threads=2)
+        sim.switch_on(p.EFF_APPLIED)
+        sim.state.scratch.aligned[0] = aligned
+        rebuilds = sim.counters()["neighbor_rebuilds"]
+        sim._advance_on(20, team=False)
+        assert sim.counters()["neighbor_rebuilds"] == rebuilds  # no rebuild: the flag held for all 20 steps
+        runs.append(sim)
+    for name, array in runs[0].state.arrays().items():
+        np.testing.assert_array_equal(array, runs[1].state.arrays()[name], err_msg=name)

@@ -371,16 +371,19 @@ def forces_serial(particles, pairs, necks, bodies, params, scratch, vp, wp, t, d
 
 @njit(**KERNEL, inline="always")
 def pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, chunk_rows, neck_ij, neck_hist, neck_alive,
-               neck_chunks, P, IP, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt):
+               neck_chunks, aligned, P, IP, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt):
     """The first phase of a threaded evaluation: chunk c's pairs and necks into its own force buffers (no
-    two chunks write one buffer), its accumulators and counters reset first."""
+    two chunks write one buffer), its accumulators and counters reset first. With the necks ``aligned`` to
+    the rows (neighbors.align_neck_chunks) a chunk writes no row before its first one, and clears only the
+    rows from there (the others are never read: primary_phase)."""
     flags = IP[p.FLAGS]
     fb = fbuf[c]
     tb = tqbuf[c]
-    fb[:, :] = 0.0
-    tb[:, :] = 0.0
+    first = chunk_rows[c] if aligned else 0
+    fb[first:, :] = 0.0
+    tb[first:, :] = 0.0
     if soft_weight != 0.0:
-        fsbuf[c][:, :] = 0.0
+        fsbuf[c][first:, :] = 0.0
     acc[c][:] = 0.0
     cnt[c][:] = 0
     pair_rows(chunk_rows[c], chunk_rows[c + 1], x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt,
@@ -394,17 +397,20 @@ def pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, chunk_r
 
 
 @njit(**KERNEL, inline="always")
-def primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, chunk_rows, bodies, params, t, dt, soft_weight, fbuf, tqbuf,
-                  fsbuf, acc, cnt):
+def primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, chunk_rows, aligned, bodies, params, t, dt, soft_weight, fbuf,
+                  tqbuf, fsbuf, acc, cnt):
     """The second phase, once every chunk's first phase is done: the buffers summed into the forces of chunk
     c's primaries, and the effects that act on each primary alone, in the serial path's order. A chunk's
     primaries are the rows of its pairs (Pairs.chunk_rows), so its pair forces and its integration touch the
     same primaries: fewer cache lines cross from one core to the other (the 150-primary restructuring scene
-    ran 1.53x one thread this way, 1.26x with ranges of equal primary counts; cycle counts, 2026-12-18)."""
+    ran 1.53x one thread this way, 1.26x with ranges of equal primary counts; cycle counts, 2026-12-18).
+    With the necks ``aligned``, only the buffers of chunks 0..c can hold forces on chunk c's rows (a chunk
+    writes no row before its first): the others are not read, and the sums are the same bit for bit (the
+    skipped terms are zeros)."""
     P = params.P
     IP = params.IP
     flags = IP[p.FLAGS]
-    n_chunks = fbuf.shape[0]
+    n_chunks = c + 1 if aligned else fbuf.shape[0]
     soft = soft_weight != 0.0
     lo = chunk_rows[c]
     hi = chunk_rows[c + 1]
@@ -440,9 +446,11 @@ def forces_chunked(particles, pairs, necks, bodies, params, scratch, vp, wp, t, 
         particles.tq
     row_start, nbr, hist, pstate, chunk_rows = pairs
     fbuf, tqbuf, fsbuf, acc, cnt = scratch.fbuf, scratch.tqbuf, scratch.fsbuf, scratch.acc, scratch.cnt
+    aligned = scratch.aligned[0] != 0
     for c in range(fbuf.shape[0]):
         pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, chunk_rows, necks.ij, necks.hist,
-                   necks.alive, necks.chunks, params.P, params.IP, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt)
+                   necks.alive, necks.chunks, aligned, params.P, params.IP, dt, soft_weight, fbuf, tqbuf, fsbuf, acc,
+                   cnt)
     for c in range(fbuf.shape[0]):
-        primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, chunk_rows, bodies, params, t, dt, soft_weight, fbuf,
-                      tqbuf, fsbuf, acc, cnt)
+        primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, chunk_rows, aligned, bodies, params, t, dt, soft_weight,
+                      fbuf, tqbuf, fsbuf, acc, cnt)

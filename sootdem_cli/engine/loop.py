@@ -23,7 +23,7 @@ from sootdem_cli.engine import params as p
 from sootdem_cli.engine.effects.neck import break_necks, break_range
 from sootdem_cli.engine.forces import forces_chunked, forces_serial, pair_phase, primary_phase
 from sootdem_cli.engine.kernels.pair import log_cosh
-from sootdem_cli.engine.neighbors import build
+from sootdem_cli.engine.neighbors import align_neck_chunks, build
 from sootdem_cli.engine.records import Pairs
 from sootdem_cli.engine.sync import SYNC_VERDICT, VERDICT_ALONE, barrier, join_team, reset_sync
 
@@ -60,16 +60,18 @@ def split_reach(P, IP):
 
 
 @njit(**KERNEL)
-def rebuild_lists(particles, pairs, necks, params, n_chunks):
+def rebuild_lists(particles, pairs, necks, params, scratch):
     """New neighbour list (history carried) from the current positions, which become the reference of the
-    skin test."""
+    skin test, split into a chunk per force buffer of scratch; the necks' chunks follow its rows where they
+    can (neighbors.align_neck_chunks)."""
     x = particles.x
     P = params.P
     row_start, nbr, hist, pstate, chunk_rows = build(x, particles.radius, P[p.LIST_RADIUS],
                                                      contact_reach(P, params.IP), split_reach(P, params.IP),
-                                                     pairs.row_start, pairs.nbr,
-                                                     pairs.hist, pairs.pstate, necks.ij, necks.alive, n_chunks)
+                                                     pairs.row_start, pairs.nbr, pairs.hist, pairs.pstate,
+                                                     necks.ij, necks.alive, scratch.fbuf.shape[0])
     particles.x_ref[:, :] = x
+    scratch.aligned[0] = align_neck_chunks(necks.ij, chunk_rows, necks.chunks)
     return Pairs(row_start, nbr, hist, pstate, chunk_rows)
 
 
@@ -291,7 +293,7 @@ def advance(n_steps, step0, use_team, particles, pairs, necks, bodies, params, b
             # The region stopped after the drift of step status[1] for the list to be rebuilt (it reallocates,
             # which the threads of a region cannot share), and goes on from there.
             status[0] = p.ST_OK
-            pairs = rebuild_lists(particles, pairs, necks, params, scratch.fbuf.shape[0])
+            pairs = rebuild_lists(particles, pairs, necks, params, scratch)
             books.counters[p.C_REBUILDS] += 1
             drift_first = False
         elif scratch.sync[SYNC_VERDICT] == VERDICT_ALONE:
@@ -368,7 +370,7 @@ def serial_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, p
             if use_tip:
                 move_tip(P, tip_state, t_new, dt)
             if rebuild_due(step, period, moved2, half_skin2):
-                pairs = rebuild_lists(particles, pairs, necks, params, n_chunks)
+                pairs = rebuild_lists(particles, pairs, necks, params, scratch)
                 counters[p.C_REBUILDS] += 1
         overlap, overlap_i = step_forces(chunked, particles, pairs, necks, bodies, params, books, scratch, vp, wp,
                                          t_new, dt, soft_weight, 1.0)
@@ -440,6 +442,8 @@ def team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, par
     neck_strength, neck_break_step, neck_break_mode = necks.strength, necks.break_step, necks.break_mode
     fbuf, tqbuf, fsbuf, acc, cnt = scratch.fbuf, scratch.tqbuf, scratch.fsbuf, scratch.acc, scratch.cnt
     status, sync, team = scratch.status, scratch.sync, scratch.team
+    # (Set at the rebuilds, which the region leaves for.)
+    aligned = scratch.aligned[0] != 0
     ledger, counters = books.ledger, books.counters
     tip_state, record, record_n = bodies.tip_state, bodies.record, bodies.record_n
     P = params.P
@@ -477,9 +481,9 @@ def team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, par
                         break
                 drift = True
                 pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, chunk_rows, neck_ij, neck_hist,
-                           neck_alive, neck_chunks, P, IP, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt)
+                           neck_alive, neck_chunks, aligned, P, IP, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt)
                 barrier(sync, n_threads)
-                primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, chunk_rows, bodies, params, t_new, dt,
+                primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, chunk_rows, aligned, bodies, params, t_new, dt,
                               soft_weight, fbuf, tqbuf, fsbuf, acc, cnt)
                 bad, code, walls = kick_check(lo, hi, x, v, w, f, tq, radius, inv_mass, inv_inertia, dt, use_walls,
                                               box, max_speed2)
@@ -527,10 +531,10 @@ def team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, par
                     # keeps the accumulators until thread 0 has booked them.
                     barrier(sync, n_threads)
                     pair_phase(c, x, v, w, v, w, radius, row_start, nbr, hist, pstate, chunk_rows, neck_ij,
-                               neck_hist, neck_alive, neck_chunks, P, IP, 0.0, soft_weight, fbuf, tqbuf, fsbuf, acc,
-                               cnt)
+                               neck_hist, neck_alive, neck_chunks, aligned, P, IP, 0.0, soft_weight, fbuf, tqbuf, fsbuf,
+                               acc, cnt)
                     barrier(sync, n_threads)
-                    primary_phase(c, x, v, w, v, w, radius, f, fs, tq, chunk_rows, bodies, params, t_new, 0.0,
+                    primary_phase(c, x, v, w, v, w, radius, f, fs, tq, chunk_rows, aligned, bodies, params, t_new, 0.0,
                                   soft_weight, fbuf, tqbuf, fsbuf, acc, cnt)
                     barrier(sync, n_threads)
                     if c == 0:

@@ -209,6 +209,36 @@ def build(x, radius, radius_list, near_gap, split_gap, old_start, old_nbr, old_h
     return row_start, nbr, hist, state, _chunks(row_start, n_chunks)
 
 
+@njit(**KERNEL)
+def align_neck_chunks(neck_ij, chunk_rows, neck_chunks):
+    """Each thread's range of necks (``neck_chunks``, written): where the necks are in the order of their first
+    primary min(i, j), the necks whose first primary lies in the rows of chunk c (Pairs.chunk_rows), so that a
+    chunk's necks, like its pairs (i < j), write only to rows from its first one on; returns 1. Otherwise
+    (e.g. after engine/ordering.py relabelled the primaries) equal shares of the list; returns 0."""
+    k_all = neck_ij.shape[0]
+    n_chunks = chunk_rows.shape[0] - 1
+    ordered = True
+    prev = -1
+    for k in range(k_all):
+        first = min(neck_ij[k, 0], neck_ij[k, 1])
+        if first < prev:
+            ordered = False
+            break
+        prev = first
+    neck_chunks[0] = 0
+    neck_chunks[n_chunks] = k_all
+    if not ordered:
+        for c in range(1, n_chunks):
+            neck_chunks[c] = (k_all * c) // n_chunks
+        return 0
+    k = 0
+    for c in range(1, n_chunks):
+        while k < k_all and min(neck_ij[k, 0], neck_ij[k, 1]) < chunk_rows[c]:
+            k += 1
+        neck_chunks[c] = k
+    return 1
+
+
 def list_radius(pair_cutoff: float, max_radius: float, skin: float) -> float:
     """Centre distance of the list: the largest interaction range plus the skin."""
     return max(pair_cutoff, 2.0 * max_radius) + skin

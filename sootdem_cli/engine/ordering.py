@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from sootdem_cli.engine.effects import EFFECTS
-from sootdem_cli.engine.neighbors import _chunks
+from sootdem_cli.engine.neighbors import _chunks, align_neck_chunks
 from sootdem_cli.engine.records import Pairs, Params, Particles
 
 
@@ -93,6 +93,7 @@ def relabel(state, order: np.ndarray) -> np.ndarray:
     hist = nk.hist.copy()
     swap_springs(hist, neck_swap)
     state.necks = nk._replace(ij=ij, hist=hist)
+    state.scratch.aligned[0] = align_neck_chunks(ij, state.pairs.chunk_rows, state.necks.chunks)
 
     # Indexing the second axis gives arrays numpy need not lay out in C order; the compiled kernels are
     # specialised for C order (any other layout would compile the engine a second time, and slower).

@@ -85,8 +85,10 @@ class Books(NamedTuple):
 
 class Scratch(NamedTuple):
     """Rebuilt, never restored: per-thread force buffers, per-chunk accumulators and counters, the status
-    the loop returns (code, steps done, primary, step), and what the threads of a persistent parallel region
-    synchronise with (engine/sync.py) and post for each other (params.TM_*)."""
+    the loop returns (code, steps done, primary, step), what the threads of a persistent parallel region
+    synchronise with (engine/sync.py) and post for each other (params.TM_*), and whether each chunk's necks lie
+    in the rows of its pairs (``aligned[0]``, neighbors.align_neck_chunks: then a chunk writes no row before its
+    own, and the force sums skip the buffers that cannot hold anything for a row)."""
     fbuf: np.ndarray
     tqbuf: np.ndarray
     fsbuf: np.ndarray
@@ -95,6 +97,7 @@ class Scratch(NamedTuple):
     status: np.ndarray
     sync: np.ndarray
     team: np.ndarray
+    aligned: np.ndarray
 
 
 # The records an exact checkpoint stores, by the EngineState attribute that holds them.

@@ -155,7 +155,7 @@ class Simulation:
 
     def _rebuild(self):
         s = self.state
-        s.pairs = rebuild_lists(s.particles, s.pairs, s.necks, s.params, self.threads)
+        s.pairs = rebuild_lists(s.particles, s.pairs, s.necks, s.params, s.scratch)
 
     # -- the engine's order of the primaries ----------------------------------------------------------
     def _sort(self, fresh: bool = False):

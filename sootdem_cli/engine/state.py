@@ -60,7 +60,7 @@ class EngineState:
             fbuf=np.zeros((n_chunks, buf_n, 3)), tqbuf=np.zeros((n_chunks, buf_n, 3)),
             fsbuf=np.zeros((n_chunks, buf_n, 3)), acc=np.zeros((n_chunks, p.N_ACC)),
             cnt=np.zeros((n_chunks, N_COUNTERS), np.int64), status=np.zeros(4, np.int64), sync=new_sync(),
-            team=np.zeros((n_chunks, p.N_TEAM)))
+            team=np.zeros((n_chunks, p.N_TEAM)), aligned=np.zeros(1, np.int64))
         return cls(particles=particles, pairs=Pairs(*neighbors.empty_list(n, n_chunks)), necks=necks,
                    bodies=bodies, params=Params(P=scene.P.copy(), IP=scene.IP.copy()),
                    books=Books(ledger=np.zeros(p.N_LEDGER), counters=np.zeros(N_COUNTERS, np.int64)),
@@ -80,6 +80,8 @@ class EngineState:
             except KeyError as missing:
                 raise IncompleteState(missing.args[0]) from None
             setattr(self, name, record(*values))
+        # The chunks of the necks as this code splits them (the same as the saved ones when this code saved them).
+        self.scratch.aligned[0] = neighbors.align_neck_chunks(self.necks.ij, self.pairs.chunk_rows, self.necks.chunks)
 
     def memory_bytes(self) -> int:
         return sum(array.nbytes for name in (*PERSISTENT, "scratch") for array in getattr(self, name))
