@@ -61,10 +61,8 @@ def big_aggregate(n, seed=1):
     return np.concatenate(blocks)[:n]
 
 
-def throughput(scene, threads, seconds=2.0):
-    from sootdem_cli.engine.simulation import Simulation
-
-    sim = Simulation(scene, threads=threads)
+def timed_steps(sim, seconds):
+    """Particle-steps per second of ``sim``: steps in growing batches until one takes a quarter of ``seconds``."""
     sim.run(50)  # warm up (compiled already)
     steps = 100
     while True:
@@ -74,7 +72,28 @@ def throughput(scene, threads, seconds=2.0):
         if wall > seconds / 4 or steps > 10_000_000:
             break
         steps *= 4
-    return scene.n * steps / wall, sim
+    return sim.n * steps / wall
+
+
+def throughput(scene, threads, seconds=2.0):
+    from sootdem_cli.engine.simulation import Simulation
+
+    sim = Simulation(scene, threads=threads)
+    return timed_steps(sim, seconds), sim
+
+
+def throughput_and_balance(scene, threads, seconds=2.0):
+    """throughput, and the energy ledger's balance error over every step the simulation took (as a run reports
+    it: against the sum of every energy the ledger holds)."""
+    from sootdem_cli.engine.energy import E_CONTACT, STORED_NAMES
+    from sootdem_cli.engine.simulation import Simulation
+
+    sim = Simulation(scene, threads=threads)
+    e0 = sim.energies()["total"]
+    rate = timed_steps(sim, seconds)
+    e = sim.energies()
+    scale = e["kinetic"] + sum(abs(e.get(k, 0.0)) for k in STORED_NAMES[E_CONTACT:]) + e["dissipated"] + abs(e["work"])
+    return rate, sim, (e["total"] - e0) / max(scale, abs(e0))
 
 
 def team_share(sim) -> str:
@@ -102,8 +121,10 @@ def compile_times():
     return out
 
 
-def options_tables(soft_interval=1, soft_table=0):
+def options_tables(soft_interval=1, soft_table=0, soft_split=None):
     run = {**RESTRUCTURE_TABLES["run"], "soft_interval": soft_interval, "soft_table": soft_table}
+    if soft_split is not None:
+        run["soft_split"] = soft_split
     return {**RESTRUCTURE_TABLES, "run": run}
 
 
@@ -113,39 +134,50 @@ def peak_rss_bytes() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true", help="only 10^3 and 10^4 primaries, no compile times")
-    ap.add_argument("--no-million", action="store_true", help="skip the 10^6-primary case (about 3 minutes)")
-    args = ap.parse_args()
-    import numba
-
-    print(f"machine: {os.cpu_count()} cores, numba {numba.__version__}, {time.strftime('%Y-%m-%d')}")
+def exact_restructuring(rounds: int) -> None:
     print("\n# reference restructuring scene: 150 primaries, contact + necks + vdW + coating, dt 5e-14, r_verlet 70 nm")
     print(f"  target: >= {TARGET / 1e6:.1f} M particle-steps/s on 2 cores (10x the C++ reference's "
-          f"{REFERENCE['2 threads'] / 1e6:.2f} M on 2 threads)")
+          f"{REFERENCE['2 threads'] / 1e6:.2f} M on 2 threads); 2 threads >= 1.6x one thread, back to back")
     scene = restructure_scene(example_aggregate())
-    exact = {}
-    for threads, label in ((1, "1 thread"), (2, "2 threads")):
-        rate, sim = throughput(scene, threads)
-        exact[threads] = rate
-        print(f"  exact, {label:<10} {rate / 1e6:7.2f} M particle-steps/s   (C++ reference {REFERENCE[label] / 1e6:.2f} M: "
-              f"x{rate / REFERENCE[label]:.1f}; the engine ran {sim.threads} thread(s){team_share(sim)}); "
-              f"{rate / TARGET:.2f} of the target")
-    speedup = exact[2] / exact[1]
-    print(f"  2 threads / 1 thread, back to back: {speedup:.2f}x (target >= 1.6x: "
-          f"{'met' if speedup >= 1.6 else 'missed'}; load average {os.getloadavg()[0]:.2f})")
+    exact = {1: [], 2: []}
+    # Alternated, so that a change of this VM's speed between two measurements shows as scatter, not as a ratio.
+    for _ in range(rounds):
+        for threads, label in ((1, "1 thread"), (2, "2 threads")):
+            rate, sim = throughput(scene, threads)
+            exact[threads].append(rate)
+            print(f"  exact, {label:<10} {rate / 1e6:7.2f} M particle-steps/s   (C++ reference {REFERENCE[label] / 1e6:.2f} M: "
+                  f"x{rate / REFERENCE[label]:.1f}; the engine ran {sim.threads} thread(s){team_share(sim)}); "
+                  f"{rate / TARGET:.2f} of the target", flush=True)
+    ratios = [two / one for one, two in zip(exact[1], exact[2])]
+    best = max(exact[2]) / max(exact[1])
+    print(f"  2 threads / 1 thread, back to back: {', '.join(f'{r:.2f}x' for r in ratios)}; best against best "
+          f"{best:.2f}x (target >= 1.6x: {'met' if best >= 1.6 else 'missed'}; load average {os.getloadavg()[0]:.2f})")
+
+
+def threads_by_size() -> None:
     print("\n# one or two threads by scene size (sets simulation.PARALLEL_MIN_PARTICLES): exact restructuring physics")
+    scene = restructure_scene(example_aggregate())
     for n in (20, 50, 100, 150, 300, 1000):
         sub = restructure_scene(big_aggregate(n)) if n != 150 else scene
         rates = [throughput(sub, threads, seconds=1.0)[0] for threads in (1, 2)]
         print(f"  N = {n:>5}: 1 thread {rates[0] / 1e6:6.2f} M, 2 threads {rates[1] / 1e6:6.2f} M particle-steps/s "
               f"({rates[1] / rates[0]:.2f}x)", flush=True)
-    print("  opt-in approximations (same physics, error measured by `sootdem study`; 2 threads allowed):")
-    for k, table in ((1, 65536), (5, 0), (10, 0), (20, 0), (10, 65536)):
-        rate, sim = throughput(restructure_scene(example_aggregate(), tables=options_tables(k, table)), 2)
-        print(f"    run.soft_interval = {k:<3} run.soft_table = {table:<6} {rate / 1e6:7.2f} M particle-steps/s  "
-              f"(x{rate / REFERENCE['2 threads']:.1f} the reference; {rate / TARGET:.2f} of the target)")
+
+
+def approximations() -> None:
+    print("\n# opt-in approximations (the error they cost is measured by `sootdem study`, docs/accuracy.md; 2 threads "
+          "allowed; the ledger's balance error over the steps timed, about 10^5-10^6)")
+    for k, table, split in ((1, 65536, None), (5, 0, None), (10, 0, 0.0), (10, 0, None), (20, 0, 0.0),
+                            (20, 0, None), (20, 0, 0.25 * R), (20, 65536, None)):
+        tables = options_tables(k, table, split)
+        rate, sim, balance = throughput_and_balance(restructure_scene(example_aggregate(), tables=tables), 2)
+        gap = "" if k == 1 else f"soft_split = {split / R:.2g} r" if split is not None else "soft_split default"
+        print(f"  run.soft_interval = {k:<3} run.soft_table = {table:<6} {gap:<20} {rate / 1e6:7.2f} M particle-steps/s "
+              f"(x{rate / REFERENCE['2 threads']:.1f} the reference; {rate / TARGET:.2f} of the target); ledger balance "
+              f"error {balance:.1e}", flush=True)
+
+
+def effect_costs() -> None:
     print("\n# cost of each effect (150-primary scene, 1 thread): time per step with the effect alone")
     base = {"run": RESTRUCTURE_TABLES["run"]}
     for name in ("contact", "neck", "vdw", "coating"):
@@ -154,11 +186,9 @@ def main():
         print(f"  {name:<8} {150 / rate * 1e6:7.2f} us/step  ({rate / 1e6:6.2f} M particle-steps/s)")
     rate, _ = throughput(restructure_scene(example_aggregate(), tables=base), 1, seconds=1.0)
     print(f"  {'none':<8} {150 / rate * 1e6:7.2f} us/step  (integration and loop overhead)")
-    sizes = [1000, 10_000]
-    if not args.quick:
-        sizes.append(100_000)
-        if not args.no_million:
-            sizes.append(1_000_000)
+
+
+def at_scale(sizes) -> None:
     print("\n# generated aggregates, all four effects; targets: per-primary time at 10^6 on one thread within 1.2x "
           "of that at 10^3 (issue 18; 1.5x at 10^5, issue 9), on 2 threads >= 1.8x one thread; 10^6 primaries in "
           "under 2 GB. From 10,000 primaries the engine puts them in cache order where the scene's order is poor "
@@ -174,19 +204,51 @@ def main():
             print(f"  N = {n:>8}  {threads} thread(s) allowed, {sim.threads} used: {rate / 1e6:7.2f} M particle-steps/s, "
                   f"engine state {sim.state.memory_bytes() / n:5.0f} bytes/primary "
                   f"({sim.state.memory_bytes() / 2**30:.3f} GiB), {sim.state.pairs.nbr.shape[0] / n:4.1f} list pairs/primary, "
-                  f"{'cache order' if sim._order is not None and (sim._order != np.arange(n)).any() else 'scene order'}; "
-                  f"process peak RSS {peak_rss_bytes() / 2**30:.2f} GiB (scene built in {built:.0f} s)", flush=True)
+                  f"{'cache order' if sim._order is not None and (sim._order != np.arange(n)).any() else 'scene order'}"
+                  f"{team_share(sim)}; process peak RSS {peak_rss_bytes() / 2**30:.2f} GiB (scene built in {built:.0f} s)",
+                  flush=True)
             del sim
+    base = sizes[0]
     for n in sizes[1:]:
         limit = 1.2 if n >= 1_000_000 else 1.5
         for threads in (1, 2):
-            ratio = rates[(1000, threads)] / rates[(n, threads)]
-            print(f"  per-primary time at {n} / at 1000 ({threads} thread(s) allowed): {ratio:.2f} "
+            ratio = rates[(base, threads)] / rates[(n, threads)]
+            print(f"  per-primary time at {n} / at {base} ({threads} thread(s) allowed): {ratio:.2f} "
                   f"({'within' if ratio <= limit else 'beyond'} the {limit}x target)")
         speedup = rates[(n, 2)] / rates[(n, 1)]
         print(f"  2 threads / 1 thread at {n}: {speedup:.2f}"
               + (f" ({'met' if speedup >= 1.8 else 'not met'}: target >= 1.8x)" if n >= 1_000_000 else ""))
-    if not args.quick:
+
+
+SECTIONS = ("exact", "sizes", "approximations", "effects", "scale", "jit")
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="only 10^3 and 10^4 primaries, no compile times")
+    ap.add_argument("--no-million", action="store_true", help="skip the 10^6-primary case (about 3 minutes)")
+    ap.add_argument("--only", nargs="+", choices=SECTIONS, metavar="SECTION",
+                    help=f"these sections only ({', '.join(SECTIONS)})")
+    ap.add_argument("--rounds", type=int, default=2, help="alternated 1- and 2-thread rounds of the exact scene")
+    ap.add_argument("--sizes", type=int, nargs="+", help="the scale section's sizes (the first is the base)")
+    args = ap.parse_args()
+    import numba
+
+    wanted = set(args.only or SECTIONS)
+    print(f"machine: {os.cpu_count()} cores, numba {numba.__version__}, {time.strftime('%Y-%m-%d %H:%M')}, load average "
+          f"{os.getloadavg()[0]:.2f}")
+    if "exact" in wanted:
+        exact_restructuring(args.rounds)
+    if "sizes" in wanted:
+        threads_by_size()
+    if "approximations" in wanted:
+        approximations()
+    if "effects" in wanted:
+        effect_costs()
+    if "scale" in wanted:
+        sizes = args.sizes or [1000, 10_000] + ([] if args.quick else [100_000] + ([] if args.no_million else [1_000_000]))
+        at_scale(sizes)
+    if "jit" in wanted and not args.quick:
         ct = compile_times()
         print(f"\n# JIT: cold start {ct['cold']:.1f} s, cached start {ct['cached']:.2f} s (target: cached < 2 s)")
 

@@ -25,7 +25,7 @@ TARGETS = (
     ("the restructuring example, exact physics, 2 cores: >= 1.6x the single-thread figure", "engine.py"),
     ("the restructuring, deposition and AFM examples at the cheapest setting inside the noise floor: >= 10x the "
      "C++ reference (2.65 M, 3.09 M, 1.99 M particle-steps/s on 2 threads), with its ledger balance error",
-     "engine.py, scenes.py"),
+     "scenes.py (the examples as `sootdem run` runs them), engine.py (each approximation's rate and ledger error)"),
     ("10^6 primaries on one thread within 1.2x of the per-primary time at 10^3; on 2 threads >= 1.8x one thread",
      "engine.py (ordering.py: what the order of the primaries changes)"),
     ("the whole process of every mode under 2 KB per primary at its peak (restructure with its dump analysis)",

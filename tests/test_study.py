@@ -129,6 +129,24 @@ def test_ladder_covers_the_knobs(study):
     assert any(s["pareto"] for s in ok)
 
 
+def test_split_ladder_rows_carry_their_gap(study):
+    """Every soft interval of the ladder runs at each split gap of the split ladder (in r_part), the soft ladder
+    at the default gap, and each row's overrides name its gap, so that the printed --set lines reproduce it."""
+    from sootdem_cli.ensemble.study import DEFAULT_KNOBS
+    from sootdem_cli.scene.build import SOFT_SPLIT_R
+
+    _, out, result = study
+    rows = [s for s in result["settings"] if s["knob"] in ("soft", "split")]
+    split = {(s["soft_interval"], s["soft_split_r"]) for s in rows if s["knob"] == "split"}
+    assert split == {(k, g) for k in DEFAULT_KNOBS["soft"] for g in DEFAULT_KNOBS["split"]}
+    for s in rows:
+        if s["knob"] == "soft":
+            assert s["soft_split_r"] == pytest.approx(SOFT_SPLIT_R)
+        assert f"run.soft_split={s['soft_split']!r}" in s["overrides"]
+    with open(out / "study.csv", newline="", encoding="utf-8") as fh:
+        assert "soft_split_m" in next(csv.reader(fh))
+
+
 def test_suggestion_rerun_is_within_tolerance(study):
     from sootdem_cli.deck.load import load_deck
     from sootdem_cli.modes import run_deck
