@@ -18,6 +18,14 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from engine import R, example_aggregate, throughput  # noqa: E402
 
 REFERENCE_2_THREADS = {"deposition": 3.09e6, "afm": 1.99e6}
+# The cheapest setting of each example that `sootdem study` found inside the noise floor, at the deck's dt
+# (docs/accuracy.md, the split ladder, 2026-12-18): every observable's error no larger than the deck's dt
+# alone gives it (the row "dt deck"), the ledger's balance error below 1e-4.
+CHEAPEST = {
+    "restructuring": ["run.soft_interval=20", "run.soft_split=1.4e-09"],
+    "deposition": ["run.soft_interval=20", "run.soft_split=3.5e-09"],
+    "afm": ["run.soft_interval=20", "run.soft_split=3.5e-09"],
+}
 SURFACE = {"A": 1e-19, "h0": 1e-9}
 
 
@@ -46,7 +54,45 @@ def scenes(soft_interval=1):
     yield "afm", scene
 
 
+def examples_at_cheapest(cheapest: dict, reference: dict) -> None:
+    """The bundled examples run as a user runs them (`sootdem run`, 2 threads allowed, the deck's t_tot) at the
+    cheapest setting that `sootdem study` found inside the noise floor, and at exact physics back to back: the
+    stepping rate and the energy ledger's balance error from each run's summary.json."""
+    import json
+    import os
+    import shutil
+    import subprocess
+    import tempfile
+
+    print("  the examples at the cheapest setting `sootdem study` found inside the noise floor (docs/accuracy.md); "
+          "`sootdem run`, the deck's t_tot; target >= 10x the C++ reference on 2 threads:")
+    with tempfile.TemporaryDirectory() as tmp:
+        inputs = Path(tmp) / "inputs"
+        shutil.copytree(ROOT / "inputs", inputs, ignore=shutil.ignore_patterns("studies", "deposit_example"))
+        env = dict(os.environ)
+        env.pop("PYTHONDONTWRITEBYTECODE", None)  # as an installed package runs (benchmarks/end_to_end.py)
+        for name, deck in (("deposition", "deposit_example"), ("restructuring", "restructure_example"),
+                           ("afm", "afm_example")):
+            for label, settings in (("exact", []), ("cheapest", cheapest[name])):
+                # The AFM example starts from the deposition example's output: the exact run writes it.
+                out = inputs / deck if label == "exact" else Path(tmp) / f"{deck}_{label}"
+                cmd = [sys.executable, "-m", "sootdem_cli", "run", str(inputs / f"{deck}.toml"), "-o", str(out),
+                       "--quiet", "--overwrite"] + [a for s in settings for a in ("--set", s)]
+                res = subprocess.run(cmd, env=env, capture_output=True, text=True)
+                if res.returncode != 0:
+                    print(f"    {name:<13} {label:<9} failed (exit {res.returncode}): {res.stderr.strip()[-300:]}")
+                    continue
+                summary = json.loads((out / "summary.json").read_text())
+                rate = summary["particle_steps_per_s"]
+                ref = reference[name]
+                print(f"    {name:<13} {label:<9} {' '.join(settings) or 'run.soft_interval=1':<42} {rate / 1e6:6.2f} M "
+                      f"particle-steps/s, {summary['threads']} thread(s); ledger balance error "
+                      f"{summary['energy_balance_error']:.1e}; x{rate / ref:.1f} the reference "
+                      f"({rate / (10 * ref):.2f} of the 10x target)", flush=True)
+
+
 def main():
+    examples_at_cheapest(CHEAPEST, {"restructuring": 2.65e6, **REFERENCE_2_THREADS})
     print("  target: >= 10x the C++ reference on 2 threads (deposition >= 30.9 M, AFM >= 19.9 M particle-steps/s)")
     for k in (1, 10, 20):
         for name, scene in scenes(k):
