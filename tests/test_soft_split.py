@@ -67,13 +67,14 @@ def test_split_removes_the_energy_error_of_impulses_on_necked_pairs():
     forces act at every step, and the balance is that of plain velocity Verlet again."""
     _, exact = dimer_with_neighbour(1)
     _, unsplit = dimer_with_neighbour(10, soft_split=0.0)
-    split_sim, split = dimer_with_neighbour(10)
+    split_sim, split = dimer_with_neighbour(10, soft_split=0.1 * R)
     # Measured: 7e-10 at k = 1; at k = 10 3.6e-4 unsplit, 1.6e-6 split (the far pair's impulses are left).
     assert abs(exact) < 1e-8
     assert abs(unsplit) > 1e-4
     assert abs(split) < 0.02 * abs(unsplit)
     # The far pairs still get impulses only: van der Waals across the neck is evaluated at every step, between
-    # the dimer and the third primary every 10th (and all three at the evaluation before the first step).
+    # the dimer and the third primary (4 nm away, beyond the 1.4 nm split gap) every 10th (and all three at the
+    # evaluation before the first step).
     assert split_sim.counters()["vdw"] == 3 + 20000 + 2 * 2000
 
 
