@@ -227,3 +227,97 @@ def test_time_step_limits_do_not_depend_on_the_assembly_blocks(monkeypatch):
     assert blocked.dt_stable == pytest.approx(whole.dt_stable, rel=1e-12)
     assert blocked.omega_max == pytest.approx(whole.omega_max, rel=1e-12)
     assert blocked.mode_primary == whole.mode_primary
+
+
+def operator_scenes():
+    """The benchmark scenes (necks, contacts, substrate; tip), one with a stiff anchor spring (a point spring
+    that sets the stiffest mode) and a few fixed primaries (zero rows of M^-1/2)."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from scenes import scenes
+
+    from sootdem_cli.scene.geometry import substrate_triangles
+
+    out = dict(scenes(1))
+    base = out["deposition"]
+    fixed = np.zeros(base.n, np.int8)
+    fixed[[5, 17, 60]] = 1
+    tables = {"run": {"dt": 5e-14, "r_verlet": 42e-9}, "contact": {}, "neck": {}, "vdw": {"A": 1e-19, "h0": 1e-9},
+              "substrate": {"A": 1e-19, "h0": 1e-9}, "anchor": {"primary": 7, "k": 1e7}}
+    out["anchored"] = make_scene(tables, base.x, base.radius, necks=base.necks, fixed=fixed,
+                                 substrate_tris=substrate_triangles(7e-7))
+    return out
+
+
+def test_spring_products_are_the_assembled_matrices(monkeypatch):
+    """The large scenes' matrix-free K~ and G~ (scene/spring_operator.py) equal the numpy path's assembled
+    matrices, products of K~, G~ and of a K~ + b G~ alike, on scenes with every kind of spring."""
+    from sootdem_cli.scene import checks
+    from sootdem_cli.scene.spring_operator import ScaledSprings, SpringOperator
+
+    rng = np.random.default_rng(3)
+    for name, scene in operator_scenes().items():
+        captured = {}
+        real = checks._spring_matrices
+
+        def capture(*args):
+            captured["args"] = args
+            return real(*args)
+
+        with monkeypatch.context() as m:
+            m.setattr(checks, "_spring_matrices", capture)
+            time_step_limits(scene)
+        x, radius, inv_sqrt, sets, points = captured["args"]
+        assembled = checks._assemble(len(inv_sqrt), checks._spring_entries(x, radius, inv_sqrt, sets, points))
+        springs = SpringOperator(x, radius, inv_sqrt, [(w[:, 0] if wall else w, wall, k, g)
+                                                      for w, wall, k, g in sets], points)
+        k_op, g_op = ScaledSprings(springs, 1.0, 0.0), ScaledSprings(springs, 0.0, 1.0)
+        assert not k_op.is_zero and not g_op.is_zero
+        k_dense, g_dense = assembled["k"].toarray(), assembled["g"].toarray()
+        for _ in range(3):
+            v = rng.normal(size=len(inv_sqrt))
+            for op, dense in ((k_op, k_dense), (g_op, g_dense), (k_op.combined(2.5e-27, g_op, 3e-14),
+                                                              2.5e-27 * k_dense + 3e-14 * g_dense)):
+                want = dense @ v
+                assert np.allclose(op @ v, want, rtol=0.0, atol=1e-13 * np.abs(want).max()), name
+
+
+def test_matrix_free_limits_are_the_assembled_matrices_limits(monkeypatch):
+    """What the check reports on a large scene (ARPACK on the matrix-free products) equals what ARPACK on the
+    assembled sparse matrices gave (the check before it went matrix-free: scipy's CSR matrices and
+    alpha K + beta G as an operator), to round-off: the limits to 1e-12, the same primaries."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.linalg import LinearOperator
+
+    from sootdem_cli.scene import checks
+
+    class Assembled(LinearOperator):
+        def __init__(self, mats, a, b):
+            super().__init__(np.dtype(np.float64), mats["k"].shape)
+            self.mats, self.a, self.b = mats, a, b
+            self.is_zero = (a == 0.0 or mats["k"].nnz == 0) and (b == 0.0 or mats["g"].nnz == 0)
+
+        def _matvec(self, v):
+            return self.a * (self.mats["k"] @ v) + self.b * (self.mats["g"] @ v)
+
+        def combined(self, alpha, other, beta):
+            return Assembled(self.mats, alpha * self.a + beta * other.a, alpha * self.b + beta * other.b)
+
+    def assembled(x, radius, inv_sqrt, sets, points):
+        dim = len(inv_sqrt)
+        parts = checks._spring_entries(x, radius, inv_sqrt, sets, points)
+        mats = {what: csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                                 shape=(dim, dim)) for what, (rows, cols, vals) in parts.items()}
+        return {"k": Assembled(mats, 1.0, 0.0), "g": Assembled(mats, 0.0, 1.0)}
+
+    monkeypatch.setattr(checks, "_ARPACK_ABOVE", 0)
+    for name, scene in operator_scenes().items():
+        products = time_step_limits(scene)
+        with monkeypatch.context() as m:
+            m.setattr(checks, "_spring_matrices", assembled)
+            matrices = time_step_limits(scene)
+        for key in ("dt_stable", "omega_max", "nu_max", "dt_accurate"):
+            assert getattr(products, key) == pytest.approx(getattr(matrices, key), rel=1e-12, abs=0.0), (name, key)
+        assert (products.omega_primary, products.nu_primary, products.mode_primary) == \
+            (matrices.omega_primary, matrices.nu_primary, matrices.mode_primary), name

@@ -185,18 +185,18 @@ _LANCZOS_TOL = 1e-9
 
 
 def _uses_arpack(dim: int) -> bool:
-    """Whether a scene of ``dim`` degrees of freedom is checked with scipy's sparse matrices and ARPACK."""
+    """Whether a scene of ``dim`` degrees of freedom is checked with ARPACK (and the springs as products)."""
     return dim > max(_ARPACK_ABOVE, 60)
 
 
 def _largest_eigenpair(a, dim: int):
     """Largest eigenvalue of the sparse symmetric PSD matrix ``a`` and its eigenvector: a _SymmetricMatrix,
-    or (when _uses_arpack) a scipy sparse matrix or LinearOperator."""
+    or (when _uses_arpack) a LinearOperator (spring_operator.ScaledSprings)."""
     # A fixed start vector keeps the verdict reproducible (a dense eigh of 900 x 900 took 0.5-15 s on the
     # shared 2-core machine: Lanczos needs a few dozen products with the sparse matrix instead).
     start = 1.0 + np.arange(dim) % 7
     if _uses_arpack(dim):
-        if getattr(a, "nnz", 1) == 0:
+        if getattr(a, "is_zero", False):
             return 0.0, np.zeros(dim)
         from scipy.sparse.linalg import eigsh
 
@@ -208,16 +208,6 @@ def _largest_eigenpair(a, dim: int):
         lam, vec = np.linalg.eigh(a.toarray())
         return float(lam[-1]), vec[:, -1]
     return _lanczos_largest(a, start)
-
-
-def _weighted_sum(alpha: float, k, beta: float, g):
-    """alpha k + beta g: on their shared pattern (numpy matrices), or as an operator (scipy), so that no third
-    matrix and its scaled copies are held: the matrices are the time-step check's peak memory."""
-    if isinstance(k, _SymmetricMatrix):
-        return k.combined(alpha, g, beta)
-    from scipy.sparse.linalg import LinearOperator
-
-    return LinearOperator(k.shape, matvec=lambda v: alpha * (k @ v) + beta * (g @ v), dtype=np.float64)
 
 
 def _lanczos_largest(a: _SymmetricMatrix, start: np.ndarray):
@@ -250,6 +240,75 @@ def _lanczos_largest(a: _SymmetricMatrix, start: np.ndarray):
                 return top, vec / np.linalg.norm(vec)
         q = w / beta[-1]
     raise AssertionError("unreachable: the Krylov space is whole after dim steps")
+
+
+_MODES = ("n", "t", "r", "o")  # normal, sliding, rolling, torsion: _pair_jacobians' keys
+
+
+def _spring_matrices(x, radius, inv_sqrt, sets, points) -> dict:
+    """The mass-scaled stiffness and damping matrices {"k": K~, "g": G~} of the springs ``sets`` ((pairs, wall,
+    k per mode, g per mode) blocks; a wall's pairs are (i,) rows) and ``points`` ((dofs, k) ties).
+
+    A large scene goes to ARPACK and gets them as products recomputed pair by pair (spring_operator): assembled
+    (scipy's sparse matrices, a block of pairs at a time) they were 4.7 KB a primary, most of a dynamic mode's
+    peak at 10^5 primaries (benchmarks/memory.py). A small one is assembled in numpy: importing scipy.sparse
+    and compiling the products would cost every start more than the products save."""
+    dim = len(inv_sqrt)
+    if _uses_arpack(dim):
+        from sootdem_cli.scene.spring_operator import ScaledSprings, SpringOperator
+
+        springs = SpringOperator(x, radius, inv_sqrt, [(w[:, 0] if wall else w, wall, k, g)
+                                                       for w, wall, k, g in sets], points)
+        return {"k": ScaledSprings(springs, 1.0, 0.0), "g": ScaledSprings(springs, 0.0, 1.0)}
+    return _assemble(dim, _spring_entries(x, radius, inv_sqrt, sets, points))
+
+
+def _spring_entries(x, radius, inv_sqrt, sets, points) -> dict:
+    """The (rows, cols, vals) entry lists of K~ and G~ that _assemble sums (the numpy path)."""
+    parts = {"k": ([], [], []), "g": ([], [], [])}
+
+    def enter(what, rows, cols, vals):
+        for entries, new in zip(parts[what], (rows, cols, vals)):
+            entries.append(new)
+
+    def add(pairs, wall, k_modes, g_modes):
+        # In blocks of pairs, each pair's four modes summed into one 12 x 12 (6 x 6 for a wall) block before
+        # it enters the entry lists: entries for every mode of every pair at once took 27 KB a pair (4.2 GB
+        # of a 10^5-primary deposition's set-up), and the Jacobians of all pairs at once as much again.
+        for start in range(0, len(pairs), _PAIR_CHUNK):
+            chunk = pairs[start:start + _PAIR_CHUNK]
+            i = chunk[:, 0]
+            if wall:
+                dofs = np.concatenate([6 * i[:, None] + np.arange(3), 6 * i[:, None] + 3 + np.arange(3)], axis=1)
+                jac = _pair_jacobians(np.tile([0.0, 0.0, 1.0], (len(i), 1)), radius, chunk, True)
+            else:
+                j = chunk[:, 1]
+                dofs = np.concatenate([6 * i[:, None] + np.arange(3), 6 * j[:, None] + np.arange(3),
+                                       6 * i[:, None] + 3 + np.arange(3), 6 * j[:, None] + 3 + np.arange(3)],
+                                      axis=1)
+                jac = _pair_jacobians(x, radius, chunk, False)
+            blocks = {"k": None, "g": None}
+            for mode, k_coeff, g_coeff in zip(_MODES, k_modes, g_modes):
+                coeffs = {"k": k_coeff, "g": g_coeff}
+                if not any(coeffs.values()):
+                    continue
+                b = jac[mode] * inv_sqrt[dofs][:, None, :]
+                btb = np.einsum("pki,pkj->pij", b, b)
+                for what, coeff in coeffs.items():
+                    if coeff != 0.0:
+                        blocks[what] = coeff * btb if blocks[what] is None else blocks[what] + coeff * btb
+            if blocks["k"] is None and blocks["g"] is None:
+                continue
+            for what, block in blocks.items():
+                if block is not None:
+                    enter(what, np.repeat(dofs, dofs.shape[1], axis=1).ravel(),
+                          np.tile(dofs, (1, dofs.shape[1])).ravel(), block.ravel())
+
+    for pairs, wall, k_modes, g_modes in sets:
+        add(pairs, wall, k_modes, g_modes)
+    for dofs, k in points:
+        enter("k", dofs, dofs, k * inv_sqrt[dofs] ** 2)
+    return parts
 
 
 def touching_pairs(scene) -> np.ndarray:
@@ -301,7 +360,7 @@ class TimeStepLimits:
                 f"accurate dt <= {self.dt_accurate:.3g} s (omega dt <= {ACCURATE_OMEGA_DT:g})"]
 
 
-# Pairs whose sparse-matrix entries are built at once by the time-step check (about 30 MB of temporaries).
+# Pairs whose sparse-matrix entries the numpy path of the time-step check builds at once.
 _PAIR_CHUNK = 8192
 
 
@@ -320,72 +379,22 @@ def time_step_limits(scene) -> TimeStepLimits:
     inv_sqrt = np.concatenate([np.where(mobile, 1.0 / np.sqrt(scene.mass), 0.0)[:, None].repeat(3, 1),
                                np.where(mobile, 1.0 / np.sqrt(scene.inertia), 0.0)[:, None].repeat(3, 1)],
                               axis=1).ravel()  # dof 6 i + (0..2 translation, 3..5 rotation)
-    keys = {"n": (p.K_N, p.G_N), "t": (p.K_T, p.G_T), "r": (p.K_R, p.G_R), "o": (p.K_O, p.G_O)}
-    dim = 6 * n
-    # A large scene goes to ARPACK and is assembled straight into scipy's sparse matrices, a block of pairs at a
-    # time; the entry lists of the numpy path, all held until they are summed, took 25-37 KB a primary at 10^5
-    # primaries (benchmarks/memory.py). A small one stays in numpy: importing scipy.sparse costs every start.
-    large = _uses_arpack(dim)
-    parts = {"k": ([], [], []), "g": ([], [], [])}
-    if large:
-        import scipy.sparse as sp
-
-        mats = {"k": sp.csr_matrix((dim, dim)), "g": sp.csr_matrix((dim, dim))}
-
-    def enter(what, rows, cols, vals):
-        if large:
-            mats[what] = mats[what] + sp.csr_matrix((vals, (rows, cols)), shape=(dim, dim))
-        else:
-            for entries, new in zip(parts[what], (rows, cols, vals)):
-                entries.append(new)
-
-    def add(pairs, base, wall):
-        # In blocks of pairs, each pair's four modes summed into one 12 x 12 (6 x 6 for a wall) block before
-        # it enters the entry lists: entries for every mode of every pair at once took 27 KB a pair (4.2 GB
-        # of a 10^5-primary deposition's set-up), and the Jacobians of all pairs at once as much again.
-        for start in range(0, len(pairs), _PAIR_CHUNK):
-            chunk = pairs[start:start + _PAIR_CHUNK]
-            i = chunk[:, 0]
-            if wall:
-                dofs = np.concatenate([6 * i[:, None] + np.arange(3), 6 * i[:, None] + 3 + np.arange(3)], axis=1)
-                jac = _pair_jacobians(np.tile([0.0, 0.0, 1.0], (len(i), 1)), radius, chunk, True)
-            else:
-                j = chunk[:, 1]
-                dofs = np.concatenate([6 * i[:, None] + np.arange(3), 6 * j[:, None] + np.arange(3),
-                                       6 * i[:, None] + 3 + np.arange(3), 6 * j[:, None] + 3 + np.arange(3)],
-                                      axis=1)
-                jac = _pair_jacobians(x, radius, chunk, False)
-            blocks = {"k": None, "g": None}
-            for mode, (k_key, g_key) in keys.items():
-                coeffs = {"k": float(P[base + k_key]), "g": float(P[base + g_key])}
-                if not any(coeffs.values()):
-                    continue
-                b = jac[mode] * inv_sqrt[dofs][:, None, :]
-                btb = np.einsum("pki,pkj->pij", b, b)
-                for what, coeff in coeffs.items():
-                    if coeff != 0.0:
-                        blocks[what] = coeff * btb if blocks[what] is None else blocks[what] + coeff * btb
-            if blocks["k"] is None and blocks["g"] is None:
-                continue
-            for what, block in blocks.items():
-                if block is not None:
-                    enter(what, np.repeat(dofs, dofs.shape[1], axis=1).ravel(),
-                          np.tile(dofs, (1, dofs.shape[1])).ravel(), block.ravel())
-
+    keys = ((p.K_N, p.G_N), (p.K_T, p.G_T), (p.K_R, p.G_R), (p.K_O, p.G_O))  # the modes of _MODES
+    sets, points = [], []
     for effect in EFFECTS:
         springs = getattr(effect, "SPRINGS", None)
         if springs is None or not scene.has(effect.BITS[0]):
             continue
         base, where = springs
-        add(acting[where], base, where == "wall")
+        sets.append((acting[where], where == "wall", [float(P[base + k]) for k, _ in keys],
+                     [float(P[base + g]) for _, g in keys]))
     for effect in EFFECTS:
         # Springs to fixed points (no dashpot): k / m on the diagonal of each tied primary's translations.
         if hasattr(effect, "point_springs") and scene.has(effect.BITS[0]):
             tied, k = effect.point_springs(P)
-            dofs = (6 * np.asarray(tied)[:, None] + np.arange(3)).ravel()
-            enter("k", dofs, dofs, k * inv_sqrt[dofs] ** 2)
-    if not large:
-        mats = _assemble(dim, parts)
+            points.append(((6 * np.asarray(tied)[:, None] + np.arange(3)).ravel(), float(k)))
+    dim = 6 * n
+    mats = _spring_matrices(x, radius, inv_sqrt, sets, points)
     lagged = bool(scene.IP[p.FLAGS] & p.LAGGED_DASHPOTS)
     c = damping_weight(lagged)
 
@@ -402,7 +411,8 @@ def time_step_limits(scene) -> TimeStepLimits:
     where = primary_of(vec_g if c * nu * dt_stable > 0.25 * (omega * dt_stable) ** 2 else vec_k)
     if math.isfinite(dt_stable):
         for _ in range(8):
-            step_matrix = _weighted_sum(0.25 * dt_stable ** 2, mats["k"], c * dt_stable, mats["g"])
+            # alpha K + beta G on the shared pattern (numpy) or as products (large): no third matrix is held.
+            step_matrix = mats["k"].combined(0.25 * dt_stable ** 2, mats["g"], c * dt_stable)
             lam, vec = _largest_eigenpair(step_matrix, dim)
             slope = vec @ (0.5 * dt_stable * (mats["k"] @ vec) + c * (mats["g"] @ vec))
             where = primary_of(vec)
