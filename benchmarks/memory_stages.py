@@ -82,6 +82,8 @@ def main() -> None:
     ap.add_argument("deck", type=Path)
     ap.add_argument("-o", "--output", type=Path, required=True)
     ap.add_argument("--set", dest="overrides", action="append", default=[])
+    ap.add_argument("--wrap", action="append", default=[], metavar="MODULE:NAME",
+                    help="also report this function (e.g. sootdem_cli.pairs:pairs_within)")
     args = ap.parse_args()
 
     from sootdem_cli.deck.load import load_deck
@@ -112,6 +114,27 @@ def main() -> None:
         stages.wrap(driver.ModeRun, name)
     stages.wrap(simulation.Simulation, "__init__", "Simulation.__init__")
     stages.wrap(simulation.Simulation, "load_time_loop", "Simulation.load_time_loop")
+    for name in ("_rebuild", "alive_necks"):
+        stages.wrap(simulation.Simulation, name, f"Simulation.{name}")
+    stages.wrap(simulation.EngineState, "from_scene", "EngineState.from_scene")
+    from sootdem_cli.io import h5md, vtu
+    stages.wrap(h5md.TrajectoryWriter, "append_frame", "TrajectoryWriter.append_frame")
+    stages.wrap(vtu.FrameSeries, "write", "FrameSeries.write")
+    for owner in (driver, module):
+        for name in ("coordination_number", "coordination_counts", "radius_of_gyration", "neck_fields", "clusters",
+                     "convexity_2d_all", "convexity_3d", "morphology", "insert_necks", "remove_gaps"):
+            if hasattr(owner, name) and callable(getattr(owner, name)):
+                stages.wrap(owner, name)
+    stages.wrap(common, "read_aggregate")
+    stages.wrap(common.neck_rules, "insert_necks")
+    stages.wrap(common.neck_rules, "remove_gaps")
+    for spec in args.wrap:
+        mod, _, attr = spec.partition(":")
+        owner = importlib.import_module(mod)
+        *path, name = attr.split(".")
+        for part in path:
+            owner = getattr(owner, part)
+        stages.wrap(owner, name, attr)
     _reset_peak()
     start_rss = _status_kib("VmRSS")
     t0 = time.perf_counter()

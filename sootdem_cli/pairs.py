@@ -41,10 +41,7 @@ def pairs_within(x, cutoff: float) -> np.ndarray:
     if n < 2 or not cutoff >= 0.0:
         return np.zeros((0, 2), dtype=np.int64)
     if n > _TREE_ABOVE:
-        from scipy.spatial import cKDTree
-
-        i, j = cKDTree(x).query_pairs(cutoff, output_type="ndarray").astype(np.int64).reshape(-1, 2).T
-        return _sorted(i, j)
+        return _tree_pairs(x, cutoff)
     lo = x.min(axis=0)
     extent = float((x.max(axis=0) - lo).max())
     # Cells a little wider than the cutoff: two points at exactly the cutoff must not land two cells apart
@@ -95,6 +92,25 @@ def _sorted(i: np.ndarray, j: np.ndarray) -> np.ndarray:
     return pairs
 
 
+def _tree_pairs(x: np.ndarray, cutoff: float) -> np.ndarray:
+    """cKDTree's pairs (i < j), sorted by i, then j, as _sorted sorts them, by one key i n + j sorted in place:
+    24 bytes a pair at most (cKDTree's array, its copy, _sorted's index and gathers held 64; this is the
+    search of every dump's coordination and of the set-up's contacts at 10^5 primaries and more)."""
+    from scipy.spatial import cKDTree
+
+    n = len(x)
+    found = cKDTree(x).query_pairs(cutoff, output_type="ndarray").reshape(-1, 2)
+    key = found[:, 0].astype(np.int64)
+    key *= n
+    key += found[:, 1]
+    del found
+    key.sort()
+    pairs = np.empty((len(key), 2), dtype=np.int64)
+    np.floor_divide(key, n, out=pairs[:, 0])
+    np.remainder(key, n, out=pairs[:, 1])
+    return pairs
+
+
 def pairs_within_gap(x, r, gap: float, return_gaps: bool = False):
     """Pairs (i < j) of spheres (centres ``x``, radii ``r``, an (N,) array) whose surface gap
     |x_i - x_j| - r_i - r_j is <= ``gap``, overlaps included, sorted by i, then j; with their gaps if
@@ -108,7 +124,12 @@ def pairs_within_gap(x, r, gap: float, return_gaps: bool = False):
         pairs = np.empty((0, 2), dtype=np.int64)
         return (pairs, np.empty(0)) if return_gaps else pairs
     pairs = pairs_within(x, cutoff)
-    gaps = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1) - r[pairs[:, 0]] - r[pairs[:, 1]]
+    # The candidates' gaps a block at a time: the (K, 3) gathers of all of them at once were most of a
+    # search's memory at 10^5 primaries.
+    gaps = np.empty(len(pairs))
+    for lo in range(0, len(pairs), _BLOCK):
+        i, j = pairs[lo:lo + _BLOCK, 0], pairs[lo:lo + _BLOCK, 1]
+        gaps[lo:lo + _BLOCK] = np.linalg.norm(x[i] - x[j], axis=1) - r[i] - r[j]
     keep = gaps <= gap
     pairs = pairs[keep].reshape(-1, 2)
     return (pairs, gaps[keep]) if return_gaps else pairs

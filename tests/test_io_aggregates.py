@@ -494,3 +494,26 @@ def test_atomic_path_failure_leaves_target(tmp_path):
     assert target.read_text() == "new" and os.listdir(tmp_path) == ["out.txt"]
     mode = stat.S_IMODE(target.stat().st_mode)
     assert mode & 0o044, "written files should be readable like ordinary files"
+
+
+def test_vtk_files_written_in_pieces_are_the_files_written_whole(tmp_path, monkeypatch):
+    """The legacy VTK writers turn rows into text a block at a time and write about a megabyte at once: tiny
+    blocks and writes give the same bytes as one block, and the files read back."""
+    from sootdem_cli.io import aggregates, atomic
+
+    agg = _random_aggregate(n=27, seed=5)
+    files = {}
+    for rows, chars in ((1 << 20, 1 << 30), (3, 10), (1, 1)):
+        monkeypatch.setattr(aggregates, "_TEXT_ROWS", rows)
+        monkeypatch.setattr(atomic, "_WRITE_CHARS", chars)
+        folder = tmp_path / str(rows)
+        folder.mkdir()
+        write_aggregate(folder / "a.vtk", agg, type="vtk", r_part=R)
+        write_neck_vtk(folder / "n.vtk", agg.positions, agg.necks, R, strengths=agg.neck_strengths,
+                       energies={"strain_energy": np.arange(len(agg.necks), dtype=float)}, radii=agg.radii)
+        files[rows] = ((folder / "a.vtk").read_bytes(), (folder / "n.vtk").read_bytes())
+    assert files[3] == files[1 << 20] and files[1] == files[1 << 20]
+    back = read_aggregate(tmp_path / "1" / "a.vtk", type="vtk", r_part=R)
+    assert np.array_equal(back.positions, agg.positions)
+    necks, strengths = read_neck_vtk(tmp_path / "1" / "n.vtk", agg.n)
+    assert len(necks) == len(agg.necks) and np.allclose(np.sort(strengths), np.sort(agg.neck_strengths))

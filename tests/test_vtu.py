@@ -144,3 +144,23 @@ def test_a_static_mesh_is_written_once_and_survives_resume_and_truncation(tmp_pa
         assert np.allclose(meshio.read(tmp_path / f).points, substrate[0])
     again.truncate_after(-1)
     assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == []
+
+
+def test_a_frame_written_piece_by_piece_is_the_frame_written_whole(tmp_path, monkeypatch):
+    """The writer streams each array's base64 in pieces of _BASE64_PIECE bytes (a multiple of 3, so that the
+    pieces' encodings concatenate to the whole's): tiny pieces give the same file, byte for byte, as one
+    piece an array, and meshio reads it back."""
+    from sootdem_cli.io import vtu
+
+    necks = np.array([[0, 1], [1, 2], [2, 5]])
+    files = {}
+    for piece in (3 << 20, 3, 12):
+        monkeypatch.setattr(vtu, "_BASE64_PIECE", piece)
+        fs = FrameSeries(tmp_path / str(piece))
+        path = fs.write(**_frame(1), necks=necks, neck_data={"strain_energy": np.array([1e-19, 2e-19, 3e-19])},
+                        point_data={"coordination": np.arange(N, dtype=np.float64)}, meshes={"tip": _tip(1)})
+        files[piece] = (path.read_bytes(), (tmp_path / str(piece) / "frames" / "tip_00000.vtu").read_bytes())
+    assert files[3] == files[3 << 20] and files[12] == files[3 << 20]
+    mesh = meshio.read(tmp_path / "3" / "frames" / "particles_00000.vtu")
+    assert np.allclose(mesh.points, _frame(1)["positions"])
+    assert np.array_equal(mesh.point_data["id"], np.arange(N) + 100)

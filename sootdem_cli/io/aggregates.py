@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from sootdem_cli.errors import DeckError
-from sootdem_cli.io.atomic import atomic_path, atomic_write_text
+from sootdem_cli.io.atomic import atomic_path, atomic_write_pieces, atomic_write_text
 from sootdem_cli.pairs import pairs_within
 
 __all__ = [
@@ -829,57 +829,69 @@ def write_aggregate(path: str | os.PathLike, agg: Aggregate, type: str | None = 
     if kind == "h5":
         _write_h5(p, agg)
         return
-    text = {"vtk": _vtk_text, "mackowski": _mackowski_text, "flage": _flage_text,
-            "table": _table_text}[kind](p, agg, r_part)
+    if kind == "vtk":
+        atomic_write_pieces(p, _vtk_text(p, agg, r_part))
+        return
+    text = {"mackowski": _mackowski_text, "flage": _flage_text, "table": _table_text}[kind](p, agg, r_part)
     atomic_write_text(p, text)
 
 
-def _vtk_text(path: Path, agg: Aggregate, r_part: float) -> str:
+def _vtk_text(path: Path, agg: Aggregate, r_part: float):
+    """The legacy VTK file of ``agg``, as pieces of text (atomic_write_pieces writes them as they come)."""
     from sootdem_cli import __version__
 
     n = agg.n
     # An unstructured grid, not the reference's POLYDATA: meshio reads only unstructured grids, and the
     # reference reader skips the DATASET line and stops after the coordinates, so it reads either.
-    out = _vtk_grid_head(f"sootdem {__version__} aggregate: {n} primaries, lengths in units of r_part = "
-                         f"{r_part!r} m", agg.positions / r_part)
+    yield from _vtk_grid_head(f"sootdem {__version__} aggregate: {n} primaries, lengths in units of r_part = "
+                              f"{r_part!r} m", agg.positions / r_part)
     # Vertex cells make ParaView draw the points without a Glyph filter.
-    out += _vtk_cells([[i] for i in range(n)], 1)
+    yield from _vtk_cells(np.arange(n).reshape(-1, 1), 1)
     fields = [("radius", 1, agg.radii / r_part)]
     if agg.velocities is not None:
         fields += [("v", 1, np.linalg.norm(agg.velocities, axis=1)), ("velocity", 3, agg.velocities)]
     if agg.angular_velocities is not None:
         fields += [("omega", 1, np.linalg.norm(agg.angular_velocities, axis=1)),
                    ("angular_velocity", 3, agg.angular_velocities)]
-    out += _vtk_fields("POINT_DATA", n, fields)
-    return "\n".join(out) + "\n"
+    yield from _vtk_fields("POINT_DATA", n, fields)
 
 
-def _vtk_grid_head(title: str, points: np.ndarray) -> list[str]:
+# Rows (or values) of an array turned into text at once by the legacy VTK writers: a line (a Python string) a
+# primary, all held until they were joined, was 0.7 KB a primary of a run's final files at 10^5 primaries.
+_TEXT_ROWS = 4096
+
+
+def _vtk_grid_head(title: str, points: np.ndarray):
     n = points.shape[0]
-    out = ["# vtk DataFile Version 4.0", title, "ASCII", "DATASET UNSTRUCTURED_GRID", f"POINTS {n} double"]
-    out.extend(f"{_fmt(x)} {_fmt(y)} {_fmt(z)}" for x, y, z in points)
-    out.append("")
-    return out
+    yield f"# vtk DataFile Version 4.0\n{title}\nASCII\nDATASET UNSTRUCTURED_GRID\nPOINTS {n} double\n"
+    for lo in range(0, n, _TEXT_ROWS):
+        yield "".join(f"{_fmt(x)} {_fmt(y)} {_fmt(z)}\n" for x, y, z in points[lo:lo + _TEXT_ROWS].tolist())
+    yield "\n"
 
 
-def _vtk_cells(cells: list, cell_type: int) -> list[str]:
-    """CELLS and CELL_TYPES of an unstructured grid whose cells all have one type (1 vertex, 3 line)."""
-    size = sum(1 + len(c) for c in cells)
-    out = [f"CELLS {len(cells)} {size}"]
-    out.extend(" ".join(str(int(v)) for v in (len(c), *c)) for c in cells)
-    out += [f"CELL_TYPES {len(cells)}", *([str(cell_type)] * len(cells)), ""]
-    return out
+def _vtk_cells(cells: np.ndarray, cell_type: int):
+    """CELLS and CELL_TYPES of an unstructured grid whose (m, k) ``cells`` all have one type (1 vertex, 3 line)."""
+    m, k = cells.shape
+    yield f"CELLS {m} {m * (1 + k)}\n"
+    for lo in range(0, m, _TEXT_ROWS):
+        yield "".join(" ".join(map(str, (k, *row))) + "\n" for row in cells[lo:lo + _TEXT_ROWS].tolist())
+    yield f"CELL_TYPES {m}\n"
+    for lo in range(0, m, _TEXT_ROWS):
+        yield f"{cell_type}\n" * min(_TEXT_ROWS, m - lo)
+    yield "\n"
 
 
-def _vtk_fields(section: str, count: int, fields: list) -> list[str]:
-    """A POINT_DATA or CELL_DATA section of (name, components, values) FIELD arrays."""
+def _vtk_fields(section: str, count: int, fields: list):
+    """A POINT_DATA or CELL_DATA section of (name, components, values) FIELD arrays (each on one line)."""
     if not fields:
-        return []
-    out = [f"{section} {count}", f"FIELD FieldData {len(fields)}"]
+        return
+    yield f"{section} {count}\nFIELD FieldData {len(fields)}\n"
     for name, ncomp, values in fields:
-        out.append(f"{name} {ncomp} {count} double")
-        out.append(" ".join(_fmt(v) for v in np.asarray(values, dtype=np.float64).reshape(-1)))
-    return out
+        yield f"{name} {ncomp} {count} double\n"
+        flat = np.asarray(values, dtype=np.float64).reshape(-1)
+        for lo in range(0, len(flat), _TEXT_ROWS):
+            yield (" " if lo else "") + " ".join(map(_fmt, flat[lo:lo + _TEXT_ROWS].tolist()))
+        yield "\n"
 
 
 def _mackowski_text(path: Path, agg: Aggregate, r_part: float) -> str:
@@ -1007,13 +1019,15 @@ def write_neck_vtk(path: str | os.PathLike, positions: np.ndarray, necks: np.nda
                 raise ValueError(f"{e.size} values of '{name}' for {k} necks")
             fields.append((name, 1, e[order]))
 
-    out = _vtk_grid_head(f"sootdem {__version__} necks: {k} bonds between {n} primaries, lengths in units of "
-                         f"r_part = {r_part!r} m", positions / r_part)
-    out += _vtk_cells(pairs.tolist(), 3)
-    out += _vtk_fields("CELL_DATA", k, fields if k else [])
-    if radii is not None:
-        out += _vtk_fields("POINT_DATA", n, [("radius", 1, np.broadcast_to(radii, (n,)) / r_part)])
-    atomic_write_text(path, "\n".join(out) + "\n")
+    def pieces():
+        yield from _vtk_grid_head(f"sootdem {__version__} necks: {k} bonds between {n} primaries, lengths in units "
+                                  f"of r_part = {r_part!r} m", positions / r_part)
+        yield from _vtk_cells(pairs.reshape(-1, 2), 3)
+        yield from _vtk_fields("CELL_DATA", k, fields if k else [])
+        if radii is not None:
+            yield from _vtk_fields("POINT_DATA", n, [("radius", 1, np.broadcast_to(radii, (n,)) / r_part)])
+
+    atomic_write_pieces(path, pieces())
 
 
 def read_neck_vtk(path: str | os.PathLike, n_particles: int, *, fields: bool = False):

@@ -12,9 +12,9 @@ import contextlib
 import os
 import tempfile
 from pathlib import Path
-from typing import Iterator
+from typing import Iterable, Iterator
 
-__all__ = ["atomic_path", "atomic_write_text", "atomic_write_bytes"]
+__all__ = ["atomic_path", "atomic_write_text", "atomic_write_pieces", "atomic_write_bytes"]
 
 # mkstemp creates files readable by the owner only; results should get the permissions an ordinary
 # open() would give them. The umask can only be read by setting it, so do that once, at import.
@@ -88,3 +88,23 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, durable: bool = Tru
 def atomic_write_text(path: str | os.PathLike, text: str, encoding: str = "utf-8", durable: bool = True) -> None:
     """Replace ``path`` with ``text`` atomically (LF line endings on every platform)."""
     atomic_write_bytes(path, text.encode(encoding), durable)
+
+
+# Characters of text gathered before they are encoded and written (atomic_write_pieces).
+_WRITE_CHARS = 1 << 20
+
+
+def atomic_write_pieces(path: str | os.PathLike, pieces: Iterable[str], encoding: str = "utf-8",
+                        durable: bool = True) -> None:
+    """Replace ``path`` with the concatenated ``pieces`` of text atomically, written about a megabyte at a time:
+    the text of a large aggregate never exists whole (LF line endings on every platform)."""
+    with atomic_path(path, durable) as tmp:
+        with open(tmp, "wb") as handle:
+            held, size = [], 0
+            for piece in pieces:
+                held.append(piece)
+                size += len(piece)
+                if size >= _WRITE_CHARS:
+                    handle.write("".join(held).encode(encoding))
+                    held, size = [], 0
+            handle.write("".join(held).encode(encoding))

@@ -461,7 +461,9 @@ class TrajectoryWriter:
         times = np.array([f["time"] for f in frames], dtype=np.float64)
         for name in (frames[0]["particles"] if frames else ()):
             have = [k for k, f in enumerate(frames) if name in f["particles"]]
-            values = np.stack([frames[k]["particles"][name] for k in have])
+            arrays = [frames[k]["particles"][name] for k in have]
+            # One frame (a large scene fills MAX_PENDING_BYTES with each) is written from itself, not a copy.
+            values = arrays[0][None] if len(arrays) == 1 else np.stack(arrays)
             unit = self.position_unit if name == "position" else self.PARTICLE_UNITS[name]
             self._element(f"{PARTICLES}/{name}", values.shape[1:], values.dtype, unit)
             self._append_many(f"{PARTICLES}/{name}", steps[have], times[have], values)

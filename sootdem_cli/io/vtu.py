@@ -65,40 +65,56 @@ _VTK_TYPE = {np.dtype(np.float64): "Float64", np.dtype(np.int64): "Int64", np.dt
 VERTEX, LINE, TRIANGLE = 1, 3, 5      # VTK cell type ids
 
 
-def vtu_bytes(points, cells: list[tuple[int, np.ndarray]], point_data: Mapping[str, np.ndarray] | None = None,
-              cell_data: Mapping[str, np.ndarray] | None = None, field_data: str = "") -> bytes:
-    """A VTK XML unstructured grid, arrays inline as base64 binary with UInt64 headers. ``cells``: (VTK cell
-    type, (m, k) point indices) blocks in file order; ``cell_data`` arrays run over every block's cells in
-    that order. (Not raw appended data: meshio's reader of it renumbers offsets in place and can mistake one
-    array for another.)"""
+# Bytes of an array encoded at once (a multiple of 3: base64 pieces of it concatenate to the whole's base64).
+_BASE64_PIECE = 3 << 18
+
+
+def vtu_chunks(points, cells: list[tuple[int, np.ndarray]], point_data: Mapping[str, np.ndarray] | None = None,
+               cell_data: Mapping[str, np.ndarray] | None = None, field_data: str = ""):
+    """The bytes of a VTK XML unstructured grid, piece by piece, in file order: arrays inline as base64 binary
+    with UInt64 headers. ``cells``: (VTK cell type, (m, k) point indices) blocks in file order; ``cell_data``
+    arrays run over every block's cells in that order. (Not raw appended data: meshio's reader of it
+    renumbers offsets in place and can mistake one array for another.) The file is written as the pieces come:
+    the whole document, as text and then as bytes besides its parts, was 0.7-1 KB a primary at 10^5, the peak
+    of a run's dumps (benchmarks/memory_stages.py)."""
     points = np.asarray(points, np.float64).reshape(-1, 3)
     blocks = [(int(kind), np.asarray(conn, np.int64).reshape(len(conn), -1)) for kind, conn in cells]
-    connectivity = np.concatenate([c.reshape(-1) for _, c in blocks] or [np.zeros(0, np.int64)])
-    offsets = np.cumsum(np.concatenate([np.full(len(c), c.shape[1], np.int64) for _, c in blocks]
-                                       or [np.zeros(0, np.int64)]))
-    types = np.concatenate([np.full(len(c), kind, np.uint8) for kind, c in blocks] or [np.zeros(0, np.uint8)])
+    n_cells = sum(len(c) for _, c in blocks)
 
-    def array(name: str | None, values) -> str:
+    def array(name: str | None, values):
         values = np.asarray(values)
         if values.dtype not in _VTK_TYPE:
             values = values.astype(np.float64)
-        raw = np.ascontiguousarray(values, values.dtype.newbyteorder("<")).tobytes()
-        data = binascii.b2a_base64(np.uint64(len(raw)).tobytes() + raw, newline=False).decode()
+        raw = np.ascontiguousarray(values, values.dtype.newbyteorder("<")).reshape(-1).view(np.uint8)
         # A scalar array has no NumberOfComponents: readers (meshio) would make it an (n, 1) column.
         comps = f' NumberOfComponents="{values.shape[1]}"' if values.ndim == 2 else ""
         label = f' Name="{name}"' if name else ""
-        return f'<DataArray type="{_VTK_TYPE[values.dtype]}"{label}{comps} format="binary">{data}</DataArray>\n'
+        yield f'<DataArray type="{_VTK_TYPE[values.dtype]}"{label}{comps} format="binary">'.encode()
+        header = np.uint64(len(raw)).tobytes()
+        first = max(_BASE64_PIECE - len(header), -len(header) % 3)  # the header and these bytes: 3 k bytes
+        yield binascii.b2a_base64(header + raw[:first].tobytes(), newline=False)
+        for lo in range(first, len(raw), _BASE64_PIECE):
+            yield binascii.b2a_base64(raw[lo:lo + _BASE64_PIECE], newline=False)
+        yield b"</DataArray>\n"
 
-    parts = ['<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" '
-             'header_type="UInt64">\n<UnstructuredGrid>\n', field_data,
-             f'<Piece NumberOfPoints="{len(points)}" NumberOfCells="{len(types)}">\n',
-             "<Points>\n", array(None, points), "</Points>\n<Cells>\n", array("connectivity", connectivity),
-             array("offsets", offsets), array("types", types), "</Cells>\n"]
+    yield ('<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" '
+           'header_type="UInt64">\n<UnstructuredGrid>\n' + field_data
+           + f'<Piece NumberOfPoints="{len(points)}" NumberOfCells="{n_cells}">\n<Points>\n').encode()
+    yield from array(None, points)
+    yield b"</Points>\n<Cells>\n"
+    yield from array("connectivity", np.concatenate([c.reshape(-1) for _, c in blocks] or [np.zeros(0, np.int64)]))
+    yield from array("offsets", np.cumsum(np.concatenate([np.full(len(c), c.shape[1], np.int64) for _, c in blocks]
+                                                         or [np.zeros(0, np.int64)])))
+    yield from array("types", np.concatenate([np.full(len(c), kind, np.uint8) for kind, c in blocks]
+                                             or [np.zeros(0, np.uint8)]))
+    yield b"</Cells>\n"
     for tag, data in (("PointData", point_data), ("CellData", cell_data)):
         if data:
-            parts += [f"<{tag}>\n", *(array(name, v) for name, v in data.items()), f"</{tag}>\n"]
-    parts.append("</Piece>\n</UnstructuredGrid>\n</VTKFile>\n")
-    return "".join(parts).encode()
+            yield f"<{tag}>\n".encode()
+            for name, v in data.items():
+                yield from array(name, v)
+            yield f"</{tag}>\n".encode()
+    yield b"</Piece>\n</UnstructuredGrid>\n</VTKFile>\n"
 
 
 def _field_data(step: int, time: float) -> str:
@@ -235,7 +251,7 @@ class FrameSeries:
         entries = self._series[PARTICLES]
         return entries[-1].index + 1 if entries else 0
 
-    def _write_file(self, relpath: str, data: bytes) -> None:
+    def _write_file(self, relpath: str, pieces) -> None:
         # Frames are new files, renamed into place: a killed run cannot leave half of one; not synced (fsync
         # per frame cost more than writing it), the collections are synced when the series closes. The
         # temporary name is fixed (a run owns its folder, one writer) rather than atomic_path's random one:
@@ -246,9 +262,10 @@ class FrameSeries:
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
         try:
             try:
-                view = memoryview(data)
-                while view:
-                    view = view[os.write(fd, view):]
+                for piece in pieces:
+                    view = memoryview(piece)
+                    while view:
+                        view = view[os.write(fd, view):]
             finally:
                 os.close(fd)
             os.replace(tmp, target)
@@ -314,7 +331,7 @@ class FrameSeries:
             cdata[name] = np.concatenate([np.full(n, np.nan), arr])
         index = self._next_index()
         rel = f"frames/{PARTICLES}_{index:05d}.vtu"
-        self._write_file(rel, vtu_bytes(x, cells, pdata, cdata, _field_data(step, time)))
+        self._write_file(rel, vtu_chunks(x, cells, pdata, cdata, _field_data(step, time)))
         changed = [PARTICLES]
         for name, (points, triangles) in (meshes or {}).items():
             points = np.asarray(points, np.float64).reshape(-1, 3)
@@ -324,7 +341,7 @@ class FrameSeries:
                 mrel = last[2]
             else:
                 mrel = f"frames/{name}_{index:05d}.vtu"
-                self._write_file(mrel, vtu_bytes(points, [(TRIANGLE, triangles)]))
+                self._write_file(mrel, vtu_chunks(points, [(TRIANGLE, triangles)]))
                 self._last_mesh[name] = (points.copy(), triangles.copy(), mrel)
             self._series.setdefault(name, []).append(_Entry(index, int(step), float(time), mrel))
             changed.append(name)
