@@ -2,6 +2,7 @@
 
     python benchmarks/memory.py                    # 10^5 primaries (10-15 minutes on 2 shared cores)
     python benchmarks/memory.py --n 150000 --keep /tmp/mem   # keep the folders (and reuse the aggregate)
+    python benchmarks/memory.py --aggregate big.h5 --modes restructure   # one mode on a given aggregate
 
 Every mode runs as a fresh `sootdem run` process on one generated aggregate: the tunable generator makes it
 (that run is the generate mode's measurement, and its state_final.h5 the input of the others), the neck
@@ -53,9 +54,28 @@ def peak(deck: Path, out: Path, sets: list[str]) -> tuple[int, int, float]:
     return rc, rss, wall
 
 
-def pipeline(base: Path, n: int, sigma_g: float, dem: bool, reuse: bool = False) -> dict[str, tuple[int, int, float]]:
+# What each mode's run starts from (the modes it needs run first).
+NEEDS = {"neck": ("generate (tunable)",), "deform": ("neck",), "afm": ("deposit",)}
+MODES = ("generate (tunable)", "neck", "deposit", "deform", "afm", "restructure", "generate (dem)")
+
+
+def wanted(modes: set[str] | None) -> set[str]:
+    """``modes`` and the modes they start from (every mode when None)."""
+    if modes is None:
+        return set(MODES)
+    out = set(modes)
+    for mode in list(out):
+        out.update(NEEDS.get(mode, ()))
+    return out
+
+
+def pipeline(base: Path, n: int, sigma_g: float, dem: bool, reuse: bool = False, modes: set[str] | None = None,
+             aggregate: Path | None = None) -> dict[str, tuple[int, int, float]]:
     """Every mode on an n-primary aggregate in BASE; returns mode -> (status, peak bytes, wall s).
-    ``reuse``: an aggregate of n primaries already in BASE is taken instead of generated (and measured)."""
+    ``reuse``: an aggregate of n primaries already in BASE is taken instead of generated (and measured);
+    ``aggregate``: this h5 aggregate is taken (the tunable generator is not run); ``modes``: only these
+    (and what they start from)."""
+    run_modes = wanted(modes)
     base.mkdir(parents=True, exist_ok=True)
     inputs = base / "inputs"
     if not inputs.exists():
@@ -67,24 +87,28 @@ def pipeline(base: Path, n: int, sigma_g: float, dem: bool, reuse: bool = False)
     agg = base / "generate_tunable" / "state_final.h5"
     sets = [f"generate.n_part={n}", f"generate.sigma_g={sigma_g}"]
     measured = base / "generate_tunable_peak.json"
-    if reuse and agg.exists() and measured.exists() and json.loads(measured.read_text())[0] == 0:
+    if aggregate is not None:
+        agg = aggregate
+    elif reuse and agg.exists() and measured.exists() and json.loads(measured.read_text())[0] == 0:
         print(f"    generate (tunable): reusing {agg} and its measurement", flush=True)
         res["generate (tunable)"] = tuple(json.loads(measured.read_text()))
     else:
         res["generate (tunable)"] = peak(gen, base / "generate_tunable", sets)
         measured.write_text(json.dumps(res["generate (tunable)"]))
     path = [f'aggregate.path="{agg}"', "aggregate.type=h5"]
-    res["neck"] = peak(inputs / "neck_example.toml", base / "neck", path)
     necked = [f'aggregate.path="{base / "neck" / "state_final.h5"}"', "aggregate.type=h5"]
     # A substrate large enough for the aggregate: the examples' 0.7 um square holds 150 primaries.
     side = f"substrate.size={max(7e-7, 4.0 * 14e-9 * n ** 0.6)!r}"
-    res["deposit"] = peak(inputs / "deposit_example.toml", base / "deposit", [*path, side, *few(1e-14)])
     deposited = [f'aggregate.path="{base / "deposit" / "state_final.h5"}"', "aggregate.type=h5"]
-    res["deform"] = peak(inputs / "deform_example.toml", base / "deform",
-                         [*necked, "deform.relax_time=0.0", *few(1e-14)])
-    res["afm"] = peak(inputs / "afm_example.toml", base / "afm", [*deposited, side, *few(1e-14)])
-    res["restructure"] = peak(inputs / "restructure_example.toml", base / "restructure", [*path, *few(1e-14)])
-    if dem:
+    runs = {"neck": ("neck_example.toml", "neck", path),
+            "deposit": ("deposit_example.toml", "deposit", [*path, side, *few(1e-14)]),
+            "deform": ("deform_example.toml", "deform", [*necked, "deform.relax_time=0.0", *few(1e-14)]),
+            "afm": ("afm_example.toml", "afm", [*deposited, side, *few(1e-14)]),
+            "restructure": ("restructure_example.toml", "restructure", [*path, *few(1e-14)])}
+    for mode, (deck, folder, sets) in runs.items():
+        if mode in run_modes:
+            res[mode] = peak(inputs / deck, base / folder, sets)
+    if dem and "generate (dem)" in run_modes:
         box = 2.5e-7 * (n / 40.0) ** (1.0 / 3.0)
         res["generate (dem)"] = peak(inputs / "generate_example.toml", base / "generate_dem",
                                      [f"generate.n_part={n}", f"generate.box_size={box!r}", *few(3e-13)])
@@ -97,7 +121,20 @@ def main() -> None:
     ap.add_argument("--sigma-g", type=float, default=1.2, help="geometric standard deviation of the radii")
     ap.add_argument("--keep", type=Path, help="work in this folder and keep it (the aggregate is reused)")
     ap.add_argument("--no-dem", action="store_true", help="skip the DEM generator")
+    ap.add_argument("--modes", help="comma-separated modes to measure (and the modes they start from), e.g. "
+                                    "restructure; default: every mode")
+    ap.add_argument("--aggregate", type=Path, help="an h5 aggregate to run the modes on instead of the tunable "
+                                                   "generator's (its primaries set N; generate is not measured)")
     args = ap.parse_args()
+    modes = None if args.modes is None else {m.strip() for m in args.modes.split(",")}
+    if modes is not None and not modes <= set(MODES):
+        ap.error(f"--modes: choose from {', '.join(MODES)}")
+    if args.aggregate is not None:
+        import h5py
+
+        args.aggregate = args.aggregate.resolve()
+        with h5py.File(args.aggregate, "r") as fh:
+            args.n = int(fh["positions"].shape[0]) if "positions" in fh else args.n
     print(f"machine: {os.cpu_count()} cores, {time.strftime('%Y-%m-%d %H:%M')}, load {os.getloadavg()[0]:.2f}; "
           f"N = {args.n}, sigma_g = {args.sigma_g}, {STEPS} steps and 2 dumps per dynamic mode")
     print(f"  target: every mode's whole process under {TARGET:.0f} B per primary at its peak")
@@ -109,13 +146,16 @@ def main() -> None:
         work = args.keep
     try:
         # The first pass fills numba's cache (a compiling process peaks far higher), the second is measured.
-        pipeline(work / "n150", 150, args.sigma_g, not args.no_dem)
-        small = pipeline(work / "n150", 150, args.sigma_g, not args.no_dem)
-        big = pipeline(work / f"n{args.n}", args.n, args.sigma_g, not args.no_dem, reuse=True)
+        pipeline(work / "n150", 150, args.sigma_g, not args.no_dem, modes=modes)
+        small = pipeline(work / "n150", 150, args.sigma_g, not args.no_dem, modes=modes)
+        big = pipeline(work / f"n{args.n}", args.n, args.sigma_g, not args.no_dem, reuse=True, modes=modes,
+                       aggregate=args.aggregate)
     finally:
         if tmp is not None:
             tmp.cleanup()
     for mode, (rc, rss, wall) in big.items():
+        if modes is not None and mode not in modes:
+            continue
         fixed = small.get(mode, (0, 0, 0.0))[1]
         per = rss / args.n
         marginal = (rss - fixed) / (args.n - 150) if fixed else float("nan")
