@@ -160,6 +160,22 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
     cnt[p.C_COAT] += n_coat
 
 
+@njit(**KERNEL, inline="always")
+def surface_soft_shares(dist, r, split, near, A, h0, use_vdw, coat_fmax, coat_cut, coat_rate, use_coat):
+    """A body's soft attraction on a primary of radius r whose centre is ``dist`` from the body's point: (the
+    share that acts at every step, the impulses' share); within the split gap (``near``) by soft_split_weight,
+    else all of it in the second."""
+    fa = 0.0
+    if use_vdw:
+        fa += surface_hamaker_force(dist - r, r, A, h0)
+    if use_coat:
+        fa += coating_force(dist, coat_fmax, coat_cut, coat_rate)
+    if near:
+        fn = soft_split_weight(dist - r, split) * fa
+        return fn, fa - fn
+    return 0.0, fa
+
+
 @njit(**KERNEL)
 def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, base, A, h0, use_vdw, coat_fmax,
                coat_cut, coat_rate, use_coat, flags, dt, soft_weight, f, fs, tq, acc, cnt, is_tip):
@@ -235,17 +251,12 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
                 if not (full or near):
                     continue
                 mx, my, mz = unit_normal(ex, ey, ez, dist_t)
-                fa = 0.0
-                if use_vdw:
-                    fa += surface_hamaker_force(dist_t - r, r, A, h0)
-                if use_coat:
-                    fa += coating_force(dist_t, coat_fmax, coat_cut, coat_rate)
+                fn, fa = surface_soft_shares(dist_t, r, split, near, A, h0, use_vdw, coat_fmax, coat_cut, coat_rate,
+                                             use_coat)
                 if near:
-                    fn = soft_split_weight(dist_t - r, split) * fa
                     fx -= fn * mx
                     fy -= fn * my
                     fz -= fn * mz
-                    fa -= fn
                 gx -= fa * mx
                 gy -= fa * my
                 gz -= fa * mz
@@ -259,16 +270,12 @@ def body_range(lo, hi, x, v, w, vp, wp, radius, tris, oz, vfz, hist, touch, P, b
             fa = 0.0
             near = split > 0.0 and dist - r < split
             if full or near:
-                if use_vdw:
-                    fa += surface_hamaker_force(dist - r, r, A, h0)
-                if use_coat:
-                    fa += coating_force(dist, coat_fmax, coat_cut, coat_rate)
+                fn, fa = surface_soft_shares(dist, r, split, near, A, h0, use_vdw, coat_fmax, coat_cut, coat_rate,
+                                             use_coat)
                 if near:
-                    fn = soft_split_weight(dist - r, split) * fa
                     fx -= fn * nx
                     fy -= fn * ny
                     fz -= fn * nz
-                    fa -= fn
                 if full:
                     fs[i, 0] -= fa * nx
                     fs[i, 1] -= fa * ny
