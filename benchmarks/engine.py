@@ -85,15 +85,14 @@ def throughput(scene, threads, seconds=2.0):
 def throughput_and_balance(scene, threads, seconds=2.0):
     """throughput, and the energy ledger's balance error over every step the simulation took (as a run reports
     it: against the sum of every energy the ledger holds)."""
-    from sootdem_cli.engine.energy import E_CONTACT, STORED_NAMES
     from sootdem_cli.engine.simulation import Simulation
+    from sootdem_cli.modes.driver import energy_scale
 
     sim = Simulation(scene, threads=threads)
     e0 = sim.energies()["total"]
     rate = timed_steps(sim, seconds)
     e = sim.energies()
-    scale = e["kinetic"] + sum(abs(e.get(k, 0.0)) for k in STORED_NAMES[E_CONTACT:]) + e["dissipated"] + abs(e["work"])
-    return rate, sim, (e["total"] - e0) / max(scale, abs(e0))
+    return rate, sim, (e["total"] - e0) / max(energy_scale(e), abs(e0))
 
 
 def team_share(sim) -> str:

@@ -9,6 +9,7 @@ import numpy as np
 
 from sootdem_cli.engine.forces import soft_split_weight
 from sootdem_cli.engine.simulation import Simulation
+from sootdem_cli.modes.driver import energy_scale
 from sootdem_cli.scene.build import SOFT_SPLIT_R, make_scene
 
 R = 14e-9
@@ -47,8 +48,7 @@ def dimer_with_neighbour(soft_interval, soft_split=None, steps=20000):
     e0 = sim.energies()["total"]
     sim.run(steps)
     e = sim.energies()
-    scale = e["kinetic"] + abs(e["potential"]) + e["dissipated"] + abs(e["work"])
-    return sim, (e["total"] - e0) / scale
+    return sim, (e["total"] - e0) / energy_scale(e)
 
 
 def test_default_split_gap_is_a_tenth_of_r_part():

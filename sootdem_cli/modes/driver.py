@@ -48,6 +48,14 @@ CHUNK_WALL_SECONDS = 0.5
 PROGRESS_CALLBACK: contextvars.ContextVar = contextvars.ContextVar("sootdem_progress_callback", default=None)
 
 
+
+def energy_scale(e: dict) -> float:
+    """What the energy balance error is relative to, from Simulation.energies(): the kinetic energy, every
+    stored potential (the stored energies after the two kinetic ones) by its size, the dissipated energy and
+    the size of the external work."""
+    return (e["kinetic"] + sum(abs(e.get(k, 0.0)) for k in STORED_NAMES[E_CONTACT:])) + (e["dissipated"]
+                                                                                      + abs(e["work"]))
+
 class RunLog:
     """What a run says while it runs: on stderr a bar in a terminal, else a line every LINE_EVERY_S (a batch
     log); the same lines, every LINE_EVERY_S, in OUTDIR/run.log (appended, so a resumed run continues it);
@@ -486,9 +494,7 @@ class ModeRun:
         e = sim.energies()
         if self.energy0 is None:
             self.energy0 = e["total"]
-        # The stored potentials: every stored energy after the two kinetic ones.
-        scale = e["kinetic"] + sum(abs(e.get(k, 0.0)) for k in STORED_NAMES[E_CONTACT:])
-        scale += e["dissipated"] + abs(e["work"])
+        scale = energy_scale(e)
         self.energy_scale = max(self.energy_scale, scale, abs(self.energy0))
         e["energy_total"] = e.pop("total")
         e["energy_balance_error"] = ((e["energy_total"] - self.energy0) / self.energy_scale
