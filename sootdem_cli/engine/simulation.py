@@ -120,14 +120,16 @@ class Simulation:
     the scene's order and names primaries by their index in the scene, whatever order the engine keeps.
     """
 
-    def __init__(self, scene, threads: int = 0, cache_order: bool | None = None):
+    def __init__(self, scene, threads: int = 0, cache_order: bool | None = None, *, state: EngineState | None = None):
+        """``state``: an engine state of this scene to take as it is (``companion`` makes one; the caller then
+        sets the step and the order that go with it) instead of one built from the scene."""
         self.scene = scene
         self.threads = choose_threads(scene.n, threads)
         # The state is split into a chunk a thread; the chunks fix the arithmetic, whichever executor runs them.
         self.use_parallel = self.threads > 1
         self.executors = ExecutorChoice()
         numba.set_num_threads(self.threads)
-        self.state = EngineState.from_scene(scene, self.threads)
+        self.state = EngineState.from_scene(scene, self.threads) if state is None else state
         self.step = 0
         self.wall_time = 0.0
         # Engine place k holds the scene's primary _order[k] (_place is the inverse); None: the scene's order.
@@ -136,6 +138,8 @@ class Simulation:
         self._neck_swapped = None  # per neck: its two primaries trade places in the engine
         self._spread0 = 0.0        # the pairs' mean memory distance after the last sort
         self.cache_order = scene.n >= CACHE_ORDER_MIN_PARTICLES if cache_order is None else bool(cache_order)
+        if state is not None:
+            return
         self._rebuild()
         if self.cache_order and scene.n > 1:
             self._sort(fresh=True)
@@ -144,6 +148,22 @@ class Simulation:
         else:
             # The first evaluation gives a_0 and must not advance any spring (it is not a step).
             self._evaluate(0.0)
+
+    def companion(self) -> "Simulation":
+        """A simulation in this one's present state, stepped on its own from here (deform's unloaded twin):
+        what a Simulation of the scene restored from this one's ``checkpoint_arrays()`` is, bit for bit,
+        without building a state for the scene and a copy of this one's first. It shares this one's constant
+        and scratch arrays (EngineState.companion), so the two must be stepped one after the other, never at
+        the same time."""
+        twin = Simulation(self.scene, threads=self.threads, cache_order=self.cache_order,
+                          state=self.state.companion())
+        twin.step = self.step
+        if self._order is not None:
+            twin._order = self._order.copy()
+            twin._place = self._place.copy()
+            twin._neck_swapped = self._neck_swapped.copy()
+            twin._spread0 = self._spread0
+        return twin
 
     @property
     def time(self) -> float:

@@ -37,9 +37,11 @@ class EngineState:
         mass = scene.mass
         inertia = scene.inertia
         k = len(scene.necks)
-        n_body = 2
-        # Facet histories exist only in scenes that have a substrate or a tip.
-        nb = n if scene.IP[p.FLAGS] & (p.EFF_SUBSTRATE | p.EFF_TIP) else 0
+        # Facet histories (72 B a primary and body) exist only for the bodies the scene has: the substrate's
+        # are hist[0], the tip's hist[1] (a scene without a tip has no hist[1]; one without either has none).
+        flags = scene.IP[p.FLAGS]
+        n_body = 2 if flags & p.EFF_TIP else 1
+        nb = n if flags & (p.EFF_SUBSTRATE | p.EFF_TIP) else 0
         buf_n = n if n_chunks > 1 else 0
         fixed = scene.fixed > 0
         particles = Particles(
@@ -65,6 +67,26 @@ class EngineState:
                    bodies=bodies, params=Params(P=scene.P.copy(), IP=scene.IP.copy()),
                    books=Books(ledger=np.zeros(p.N_LEDGER), counters=np.zeros(N_COUNTERS, np.int64)),
                    scratch=scratch)
+
+    def companion(self) -> "EngineState":
+        """A copy of this state for a second simulation that is stepped one after the other with this one,
+        never at the same time (deform's unloaded twin): its own copy of every array the loop writes, the same
+        arrays for what it only reads and for the force buffers. The constants of the primaries (radius, mass,
+        inertia and their inverses, fixed) are written by nothing (a new order of the primaries, ordering.relabel,
+        makes new arrays for the state it sorts), and the per-thread force buffers of Scratch hold nothing
+        from one evaluation to the next (each clears the rows it reads before it writes them): sharing them
+        saves 185 B a primary on 2 threads and changes no bit. The small per-chunk scratch (accumulators,
+        counters, status, the region's synchronisation, whether the necks are aligned) is the copy's own."""
+        q = self.particles
+        shared = {"radius", "mass", "inertia", "inv_mass", "inv_inertia", "fixed"}
+        particles = Particles(*[a if name in shared else a.copy() for name, a in q._asdict().items()])
+        sc = self.scratch
+        scratch = Scratch(fbuf=sc.fbuf, tqbuf=sc.tqbuf, fsbuf=sc.fsbuf, acc=sc.acc.copy(), cnt=sc.cnt.copy(),
+                          status=sc.status.copy(), sync=new_sync(), team=sc.team.copy(), aligned=sc.aligned.copy())
+        copy = lambda record: type(record)(*[a.copy() for a in record])  # noqa: E731
+        return EngineState(particles=particles, pairs=copy(self.pairs), necks=copy(self.necks),
+                           bodies=copy(self.bodies), params=copy(self.params), books=copy(self.books),
+                           scratch=scratch)
 
     def arrays(self) -> dict:
         """The persistent arrays (what an exact checkpoint stores), named ``record.field``."""

@@ -115,9 +115,7 @@ class TwinnedSimulation(Simulation):
 
     def start_twin(self):
         """Copy the present state into the twin (before the load is switched on here)."""
-        twin = Simulation(self.scene, threads=self.threads)
-        twin.restore(self.checkpoint_arrays())
-        self.twin = twin
+        self.twin = self.companion()
 
     def run(self, n_steps: int) -> int:
         done = super().run(n_steps)
@@ -137,7 +135,8 @@ class TwinnedSimulation(Simulation):
         super().restore({k: v for k, v in arrays.items() if not k.startswith(TWIN_PREFIX)})
         own = {k[len(TWIN_PREFIX):]: v for k, v in arrays.items() if k.startswith(TWIN_PREFIX)}
         if own:
-            self.twin = Simulation(self.scene, threads=self.threads)
+            # Every array the twin keeps comes from the checkpoint (companion only lends it the scratch).
+            self.twin = self.companion()
             self.twin.restore(own)
 
     def load_energies(self) -> np.ndarray:
