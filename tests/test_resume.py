@@ -96,6 +96,25 @@ target = 2
 """
 
 
+# The load comes at step 400, before the interruption: the checkpoint carries deform's unloaded twin.
+DEFORM_DECK = """
+mode = "deform"
+[run]
+dt = 5e-14
+t_tot = 2e-10
+n_dumps = 8
+r_verlet = 70e-9
+[aggregate]
+path = "{agg}"
+[contact]
+[neck]
+[vdw]
+[deform]
+applied_force_magnitude = 2e-9
+relax_time = 2e-11
+"""
+
+
 def chain_on_substrate(tmp_path):
     """A row of six primaries resting 0.5 nm above the substrate."""
     x = [[2 * R * (i - 2.5), 0.0, R + 0.5e-9] for i in range(6)]
@@ -105,13 +124,14 @@ def chain_on_substrate(tmp_path):
 
 
 @pytest.mark.physics
-@pytest.mark.parametrize("case", ["restructure", "afm"])
+@pytest.mark.parametrize("case", ["restructure", "afm", "deform"])
 def test_interrupted_then_resumed_equals_uninterrupted(tmp_path, monkeypatch, case):
     """... and for the AFM mode its finely sampled force curve too (observables written with the frames,
-    the force-curve file, the sawtooth summary)."""
-    agg = chain_with_branch(tmp_path) if case == "restructure" else chain_on_substrate(tmp_path)
+    the force-curve file, the sawtooth summary); for deform the load-caused neck energies, which need the
+    unloaded twin back from the checkpoint."""
+    agg = chain_on_substrate(tmp_path) if case == "afm" else chain_with_branch(tmp_path)
     deck_path = tmp_path / "deck.toml"
-    deck_path.write_text((DECK if case == "restructure" else AFM_DECK).format(agg=agg))
+    deck_path.write_text({"restructure": DECK, "afm": AFM_DECK, "deform": DEFORM_DECK}[case].format(agg=agg))
     whole = tmp_path / "whole"
     run_deck(load_deck(deck_path), whole, quiet=True)
 
@@ -163,7 +183,10 @@ def test_interrupted_then_resumed_equals_uninterrupted(tmp_path, monkeypatch, ca
     if case == "restructure":
         assert final["results"]["morphology_final"] == expected["morphology_final"]
     else:
-        assert any("tip_force_curve" in name for name in a)
+        if case == "afm":
+            assert any("tip_force_curve" in name for name in a)
+        else:
+            assert expected["load_tensile_total_J"] > 0.0
         csvs = sorted(f.name for f in whole.glob("*.csv"))
         assert csvs and csvs == sorted(f.name for f in part.glob("*.csv"))
         for name in csvs:
