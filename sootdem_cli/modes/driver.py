@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import ctypes
+import functools
 import json
 import math
 import signal
@@ -47,6 +49,33 @@ CHUNK_WALL_SECONDS = 0.5
 # API's progress callback, sootdem_cli.api.run); a context variable, so that threads of a sweep keep theirs.
 PROGRESS_CALLBACK: contextvars.ContextVar = contextvars.ContextVar("sootdem_progress_callback", default=None)
 
+
+
+# From this many primaries a run hands the memory its set-up and each dump freed back to the system
+# (release_freed_memory); smaller runs hold too little for it to matter and skip the call.
+RELEASE_MIN_PARTICLES = 10_000
+
+
+@functools.lru_cache(maxsize=1)
+def _malloc_trim():
+    try:
+        return ctypes.CDLL(None).malloc_trim
+    except (AttributeError, OSError):  # not glibc: nothing to call
+        return None
+
+
+def release_freed_memory() -> None:
+    """Give the heap's free pages back to the system (glibc's malloc_trim; elsewhere nothing happens).
+
+    glibc keeps a freed block below its mmap threshold in the heap, and that threshold rises to the size of
+    the largest block freed so far, up to 32 MiB: at 10^5 to 10^6 primaries every per-primary array of the
+    set-up and of a dump's analysis is such a block, and the heap's free pages stayed resident while the
+    engine's state and each neighbour-list rebuild took fresh ones (benchmarks/memory_stages.py: the resident
+    set rose dump by dump). Returning them changes no number a run computes, and lowers the peak of the
+    whole process (measured in docs/performance.md, "Memory of the whole process")."""
+    trim = _malloc_trim()
+    if trim is not None:
+        trim(0)
 
 
 def energy_scale(e: dict) -> float:
@@ -313,6 +342,9 @@ class ModeRun:
         for line in warnings:
             log.say(f"warning: {line}")
         self.messages.extend(warnings)
+        large = scene.n >= RELEASE_MIN_PARTICLES
+        if large:  # the scene's build and the time-step check, before the engine's state is allocated
+            release_freed_memory()
         threads = int(self.deck.get("run", "threads", 0) or 0)
         cold = not engine_cache_is_warm()
         if cold:
@@ -332,6 +364,8 @@ class ModeRun:
             self._load_checkpoint(sim)
         else:
             self.prepare(sim)
+        if large:
+            release_freed_memory()
         # Everything above may still refuse the run; from here on it writes (and clears an earlier run).
         begin_writing(self.outdir)
         self.log.attach(self.outdir / "run.log")
@@ -552,6 +586,8 @@ class ModeRun:
                               necks=necks, neck_data=neck_data, meshes=self.meshes(sim))
         self.n_frames += 1
         self.timings["dumps"] += 1
+        if sim.n >= RELEASE_MIN_PARTICLES:
+            release_freed_memory()  # what the analysis and the writers of this frame freed
         self.timings["dumps_s"] += time.perf_counter() - t1
 
     def _flush_outputs(self):
