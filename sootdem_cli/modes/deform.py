@@ -18,7 +18,7 @@ import numpy as np
 from sootdem_cli.engine import params as p
 from sootdem_cli.engine.simulation import Simulation
 from sootdem_cli.errors import DeckError
-from sootdem_cli.io.atomic import atomic_write_text
+from sootdem_cli.io.atomic import atomic_write_pieces
 from sootdem_cli.modes.common import deck_tables, load_aggregate, setup_necks
 from sootdem_cli.modes.driver import ModeRun
 from sootdem_cli.scene.build import make_scene
@@ -250,11 +250,15 @@ class DeformRun(ModeRun):
                    ("load_torsional_J", load["energy_torsional"]),
                    ("energy_compressive_J", f["energy_compressive"]), ("energy_tangential_J", f["energy_tangential"]),
                    ("energy_rolling_J", f["energy_rolling"]), ("energy_torsional_J", f["energy_torsional"]))
-        rows = [",".join(["i", "j", "alive"] + [name for name, _ in columns])]
-        for k in range(len(necks)):
-            rows.append(",".join([str(int(necks[k, 0])), str(int(necks[k, 1])), str(int(alive[k]))]
-                                 + [f"{values[k]:.9e}" for _, values in columns]))
-        atomic_write_text(self.outdir / "neck_energies.csv", "\n".join(rows) + "\n")
+
+        def lines():
+            # Row by row to the file: the whole text of 10^5 necks was 78 MiB, the peak of a deform run.
+            yield ",".join(["i", "j", "alive"] + [name for name, _ in columns]) + "\n"
+            for k in range(len(necks)):
+                yield ",".join([str(int(necks[k, 0])), str(int(necks[k, 1])), str(int(alive[k]))]
+                               + [f"{values[k]:.9e}" for _, values in columns]) + "\n"
+
+        atomic_write_pieces(self.outdir / "neck_energies.csv", lines())
 
         def largest(values):
             if len(values) == 0:
