@@ -7,7 +7,11 @@ One run alone is a fresh `sootdem run DECK` process (what a user waits for: inte
 set-up, stepping, dumps, final files). The sweep is a fresh `sootdem sweep SWEEP.toml --jobs J` process over
 RUNS copies of the same deck that differ only in run.rng_seed (which necks are removed), so every run does
 the same amount of work. Throughput is runs per minute of wall time; the target of issue 18 is a sweep with
---jobs 2 at >= 1.9x the throughput of one run. The sweep with --jobs 1 is printed too: it separates what
+--jobs 2 at >= 1.9x the throughput of one run. The issue was written when a 150-primary run used one engine
+thread, so the run alone is measured both ways: with its default threads (the persistent region on both cores
+when that is faster) and with run.threads = 1 (what the target compares, since each --jobs 2 worker gets one
+thread). The two cannot both reach their targets: a run alone that gains g from its second core leaves two
+one-thread runs at most 2/g its throughput. The sweep with --jobs 1 is printed too: it separates what
 the pool's amortised start-up buys from what the second core buys. The engine threads each run used come
 from its summary.json; the load average before each measurement is printed, because the machine is shared.
 CPU seconds per run (the sweep process and its workers, from getrusage) tell oversubscription apart from a
@@ -93,13 +97,16 @@ def main() -> None:
         base = Path(tmp)
         deck, sweep = prepare(base, args.t_tot, args.n_dumps, args.runs)
         timed([*SOOTDEM, "run", str(deck), "-o", str(base / "warm"), "--quiet", "--set", "run.t_tot=5e-13", "--set", "run.n_dumps=1"], base)
-        single, pooled = [], {1: [], args.jobs: []}
+        single = {"default threads": [], "run.threads = 1": []}
+        pooled = {1: [], args.jobs: []}
         for rep in range(args.repeat):
-            avg = load()
-            wall, cpu = timed([*SOOTDEM, "run", str(deck), "-o", str(base / f"one_{rep}"), "--quiet"], base)
-            single.append(wall)
-            print(f"  one run alone (sootdem run):   {wall:6.2f} s  = {60 / wall:5.1f} runs/min, CPU {cpu:5.2f} s a run;"
-                  f" threads {threads_used(base / f'one_{rep}')}; load before {avg}", flush=True)
+            for label, extra in (("default threads", []), ("run.threads = 1", ["--set", "run.threads=1"])):
+                avg = load()
+                out = base / f"one_{len(single[label])}_{label[:3]}"
+                wall, cpu = timed([*SOOTDEM, "run", str(deck), "-o", str(out), "--quiet", *extra], base)
+                single[label].append(wall)
+                print(f"  one run alone, {label:15s}: {wall:6.2f} s  = {60 / wall:5.1f} runs/min, CPU {cpu:5.2f} s a "
+                      f"run; threads {threads_used(out)}; load before {avg}", flush=True)
             for jobs in sorted(pooled):
                 avg = load()
                 out = base / f"sweep_j{jobs}_{rep}"
@@ -109,12 +116,14 @@ def main() -> None:
                 print(f"  sweep of {args.runs}, --jobs {jobs}:          {wall:6.2f} s  = {60 * args.runs / wall:5.1f} "
                       f"runs/min, CPU {cpu / args.runs:5.2f} s a run; threads {threads_used(out)}; load before {avg}",
                       flush=True)
-        one = min(single)
-        for jobs, walls in sorted(pooled.items()):
-            ratio = args.runs * one / min(walls)
-            verdict = "met" if ratio >= TARGET else "not met"
-            note = f" (target >= {TARGET}x: {verdict})" if jobs == args.jobs else ""
-            print(f"  --jobs {jobs}: {ratio:.2f}x the throughput of one run (best of {len(walls)}){note}")
+        for label, walls_alone in single.items():
+            one = min(walls_alone)
+            for jobs, walls in sorted(pooled.items()):
+                ratio = args.runs * one / min(walls)
+                verdict = "met" if ratio >= TARGET else "not met"
+                note = f" (target >= {TARGET}x: {verdict})" if jobs == args.jobs else ""
+                print(f"  --jobs {jobs}: {ratio:.2f}x the throughput of one run alone with {label} "
+                      f"(best of {len(walls)}){note}")
         if args.jobs in pooled and 1 in pooled and args.jobs != 1:
             print(f"  --jobs {args.jobs} against --jobs 1: {min(pooled[1]) / min(pooled[args.jobs]):.2f}x")
 

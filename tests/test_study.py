@@ -143,6 +143,10 @@ def test_split_ladder_rows_carry_their_gap(study):
         if s["knob"] == "soft":
             assert s["soft_split_r"] == pytest.approx(SOFT_SPLIT_R)
         assert f"run.soft_split={s['soft_split']!r}" in s["overrides"]
+    # Every row names its list, so that its options reproduce it on the user's own deck (0: the skin test).
+    for s in result["settings"]:
+        if s["status"] == "ok" and s["name"] not in ("reference", "deck (as given)"):
+            assert f"run.neighbor_update_period={s['neighbor_update_period'] or 0}" in s["overrides"]
     with open(out / "study.csv", newline="", encoding="utf-8") as fh:
         assert "soft_split_m" in next(csv.reader(fh))
 

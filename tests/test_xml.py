@@ -283,3 +283,26 @@ def test_a_toml_deck_keeps_its_neighbor_update_period(tmp_path):
     out.write_text(convert_xml(tmp_path / "restructuring_input.xml", out))
     deck = load_deck(out, ["run.neighbor_update_period=20"], check_files=False)
     assert deck.get("run", "neighbor_update_period") == 20
+
+
+def test_a_period_of_zero_asks_for_the_skin_test(tmp_path):
+    """`--set run.neighbor_update_period=0` undoes a TOML deck's fixed period (what `sootdem study` prints when it
+    suggests the skin-tested list); a negative period is refused with the key named."""
+    import numpy as np
+
+    from sootdem_cli.engine import params as p
+    from sootdem_cli.scene.build import make_scene
+
+    for f in REFERENCE.glob("*.xml"):
+        shutil.copy(f, tmp_path / f.name)
+    out = tmp_path / "converted.toml"
+    out.write_text(convert_xml(tmp_path / "restructuring_input.xml", out))
+    periods = {}
+    for value in (20, 0):
+        deck = load_deck(out, [f"run.neighbor_update_period={value}"], check_files=False)
+        scene = make_scene(deck.tables, np.array([[0.0, 0.0, 0.0], [3e-8, 0.0, 0.0]]), np.full(2, 1.4e-8))
+        periods[value] = int(scene.IP[p.REBUILD_PERIOD])
+    assert periods == {20: 20, 0: 0}
+    with pytest.raises(DeckError) as err:
+        load_deck(out, ["run.neighbor_update_period=-1"], check_files=False)
+    assert "neighbor_update_period" in str(err.value)

@@ -179,8 +179,8 @@ class Setting:
     def knob_overrides(self, cutoff_key: str | None) -> list[str]:
         out = [f"run.dt={self.dt!r}", f'run.dashpot="{self.dashpot}"', f"run.skin={self.skin!r}",
                f"run.soft_interval={int(self.soft_interval)}"]
-        if self.period is not None:
-            out.append(f"run.neighbor_update_period={self.period}")
+        # 0 asks for the skin test, so that the options also undo a fixed period of the user's own deck.
+        out.append(f"run.neighbor_update_period={self.period or 0}")
         if cutoff_key is not None and self.cutoff is not None:
             out.append(f"{cutoff_key}={self.cutoff!r}")
         if self.soft_split is not None:
@@ -350,7 +350,7 @@ def run_study(deck_path, outdir, *, t_tot: float | None = None, tol: float = 0.0
     else:
         cutoff_deck = None
     skin_deck = float(deck.get("run", "skin") if deck.get("run", "skin") is not None else 0.2 * r)
-    period_deck = deck.get("run", "neighbor_update_period")
+    period_deck = deck.get("run", "neighbor_update_period") or None
     dashpot_deck = deck.get("run", "dashpot", "lagged")
     soft_deck = int(deck.get("run", "soft_interval", 1) or 1)
     split_deck = deck.get("run", "soft_split")
@@ -549,8 +549,6 @@ def run_study(deck_path, outdir, *, t_tot: float | None = None, tol: float = 0.0
                       "speedup": best["speedup"], "max_error": best["max_error"],
                       "energy_balance_error": best["energy_balance_error"], "accurate": best["accurate"],
                       "notes": []}
-        if period_deck and best["neighbor_update_period"] is None:
-            suggestion["notes"].append("remove run.neighbor_update_period from the deck (skin-tested list)")
         if best["dt"] > rep["max_fraction"] * dt_c:
             suggestion["notes"].append(f"dt is above {rep['max_fraction']:g} dt_c: `sootdem check` will warn "
                                        f"(run.dt_check = \"error\" would refuse it)")
