@@ -41,8 +41,11 @@ SHORTENED: dict[str, dict] = {
     "neck_example": {"run.threads": 1},
     "generate_tunable_example": {"run.threads": 1},
     "generate_example": {"run.threads": 1, "run.t_tot": 3e-9, "run.n_dumps": 5},
-    "deposit_example": {"run.threads": 1, "run.t_tot": 4e-9, "run.n_dumps": 5},
-    "afm_example": {"run.threads": 1, "run.t_tot": 6e-9, "run.n_dumps": 5, "tip.n_force_pts": 100},
+    # (These two were pinned while their decks rebuilt the list every 20 steps, as the published decks do; the
+    # decks now use the skin test, whose trajectory is the same: test_skin_test_gives_the_pinned_trajectory.)
+    "deposit_example": {"run.threads": 1, "run.t_tot": 4e-9, "run.n_dumps": 5, "run.neighbor_update_period": 20},
+    "afm_example": {"run.threads": 1, "run.t_tot": 6e-9, "run.n_dumps": 5, "tip.n_force_pts": 100,
+                    "run.neighbor_update_period": 20},
     "deform_example": {"run.threads": 1, "run.t_tot": 4e-10, "run.n_dumps": 4, "deform.relax_time": 1e-10},
     "restructure_example": {"run.threads": 1, "run.t_tot": 2e-10, "run.n_dumps": 4},
 }
@@ -106,7 +109,8 @@ SCENES: dict[str, tuple[str, list[str]]] = {
                                            "substrate.size=7e-7"]),
     "wet_substrate": ("restructure_example", ["coating.wet_substrate=true", "substrate.size=7e-7"]),
     "breaking_thresholds": ("restructure_example", ["neck.psi_n=1e-16", "neck.psi_t=2e-16"]),
-    "reference_physics": ("deposit_example", ['model.physics="reference"']),
+    # (Pinned while the deposition example rebuilt its list every 20 steps, as the published deck does.)
+    "reference_physics": ("deposit_example", ['model.physics="reference"', "run.neighbor_update_period=20"]),
     # (Pinned before run.soft_split existed: its packed vector has no split gap.)
     "soft_table": ("restructure_example", ["run.soft_table=4096", "run.soft_interval=5", "run.soft_split=0.0"]),
 }
@@ -179,6 +183,29 @@ def test_example_deck_is_bit_identical(name, work):
     for part in ("summary", "csv"):
         for key in sorted(set(want[part]) | set(got[part])):
             assert got[part].get(key) == want[part].get(key), f"{name}: {part} {key} differs from the golden file"
+
+
+def test_skin_test_gives_the_pinned_trajectory(work):
+    """The deposition example as shipped (the skin-tested list) writes the trajectory that its golden run with
+    the published rebuild period of 20 steps wrote, bit for bit: only the count of rebuilds differs."""
+    from sootdem_cli.api import load_deck
+    from sootdem_cli.modes import run_deck
+
+    if not (work / "inputs").exists():
+        shutil.copytree(ROOT / "inputs", work / "inputs", ignore=shutil.ignore_patterns("studies"))
+    shortened = {k: v for k, v in SHORTENED["deposit_example"].items() if k != "run.neighbor_update_period"}
+    deck = load_deck(work / "inputs" / "deposit_example.toml", shortened)
+    assert deck.get("run", "neighbor_update_period") is None
+    outdir = work / "deposit_skin_test"
+    run_deck(deck, outdir, quiet=True)
+    arrays, rec = observed(outdir)
+    with np.load(GOLDEN / "deposit_example.npz") as golden:
+        differing = [k for k in golden.files if not np.array_equal(arrays[k], golden[k], equal_nan=True)]
+    assert not differing and sorted(arrays) == sorted(golden.files), differing
+    want = json.loads((GOLDEN / "deposit_example.json").read_text())["summary"]
+    got = json.loads(json.dumps(rec, sort_keys=True))["summary"]
+    assert got["counters"].pop("neighbor_rebuilds") < want["counters"].pop("neighbor_rebuilds")
+    assert got == want
 
 
 if __name__ == "__main__":
