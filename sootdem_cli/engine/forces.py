@@ -376,6 +376,30 @@ def forces_serial(particles, pairs, necks, bodies, params, scratch, vp, wp, t, d
     add_soft_forces(0, n, soft_weight, f, fs)
 
 
+# The buffers' rows cleared and summed one buffer a loop, the chunk outermost, which LLVM turns into vector
+# loads and stores (0.97 us against 1.72 us a step for the clearing and the sums of the 150-primary
+# restructuring scene on two chunks, one thread, 2026-12-18).
+@njit(**KERNEL, inline="always")
+def clear_rows(buf, c, first):
+    """Rows first.. of chunk c's force buffer set to zero."""
+    for i in range(first, buf.shape[1]):
+        for d in range(3):
+            buf[c, i, d] = 0.0
+
+
+@njit(**KERNEL, inline="always")
+def sum_rows(out, buf, lo, hi, n_chunks):
+    """out[lo:hi] = the buffers of chunks 0..n_chunks-1 summed in chunk order, from 0.0 (the same sums, bit for
+    bit, as one running sum per entry)."""
+    for i in range(lo, hi):
+        for d in range(3):
+            out[i, d] = 0.0 + buf[0, i, d]
+    for b in range(1, n_chunks):
+        for i in range(lo, hi):
+            for d in range(3):
+                out[i, d] += buf[b, i, d]
+
+
 @njit(**KERNEL, inline="always")
 def pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, chunk_rows, neck_ij, neck_hist, neck_alive,
                neck_chunks, aligned, P, IP, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt):
@@ -387,10 +411,10 @@ def pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, chunk_r
     fb = fbuf[c]
     tb = tqbuf[c]
     first = chunk_rows[c] if aligned else 0
-    fb[first:, :] = 0.0
-    tb[first:, :] = 0.0
+    clear_rows(fbuf, c, first)
+    clear_rows(tqbuf, c, first)
     if soft_weight != 0.0:
-        fsbuf[c][first:, :] = 0.0
+        clear_rows(fsbuf, c, first)
     acc[c][:] = 0.0
     cnt[c][:] = 0
     pair_rows(chunk_rows[c], chunk_rows[c + 1], x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt,
@@ -421,20 +445,10 @@ def primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, chunk_rows, aligned, bo
     soft = soft_weight != 0.0
     lo = chunk_rows[c]
     hi = chunk_rows[c + 1]
-    for i in range(lo, hi):
-        for d in range(3):
-            sf = 0.0
-            st = 0.0
-            ss = 0.0
-            for b in range(n_chunks):
-                sf += fbuf[b, i, d]
-                st += tqbuf[b, i, d]
-                if soft:
-                    ss += fsbuf[b, i, d]
-            f[i, d] = sf
-            tq[i, d] = st
-            if soft:
-                fs[i, d] = ss
+    sum_rows(f, fbuf, lo, hi, n_chunks)
+    sum_rows(tq, tqbuf, lo, hi, n_chunks)
+    if soft:
+        sum_rows(fs, fsbuf, lo, hi, n_chunks)
     if (flags & (p.EFF_SUBSTRATE | p.EFF_TIP | p.EFF_SPHERE)) != 0:
         # Every chunk computes the sphere from all positions: the same result, no third phase.
         sphere = sphere_geometry(x, P, IP, t) if (flags & p.EFF_SPHERE) != 0 else _NO_SPHERE
