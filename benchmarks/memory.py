@@ -3,6 +3,7 @@
     python benchmarks/memory.py                    # 10^5 primaries (10-15 minutes on 2 shared cores)
     python benchmarks/memory.py --n 150000 --keep /tmp/mem   # keep the folders (and reuse the aggregate)
     python benchmarks/memory.py --aggregate big.h5 --modes restructure   # one mode on a given aggregate
+    python benchmarks/memory.py --copies 10 --no-dem    # then on a chain of 10 copies (10^6 primaries, ~1 hour)
 
 Every mode runs as a fresh `sootdem run` process on one generated aggregate: the tunable generator makes it
 (that run is the generate mode's measurement, and its state_final.h5 the input of the others), the neck
@@ -125,6 +126,9 @@ def main() -> None:
                                     "restructure; default: every mode")
     ap.add_argument("--aggregate", type=Path, help="an h5 aggregate to run the modes on instead of the tunable "
                                                    "generator's (its primaries set N; generate is not measured)")
+    ap.add_argument("--copies", type=int, default=1,
+                    help="then measure the modes again on a chain of this many copies of the aggregate "
+                         "(benchmarks/chain.py), where the fixed part of the process weighs less")
     args = ap.parse_args()
     modes = None if args.modes is None else {m.strip() for m in args.modes.split(",")}
     if modes is not None and not modes <= set(MODES):
@@ -150,19 +154,39 @@ def main() -> None:
         small = pipeline(work / "n150", 150, args.sigma_g, not args.no_dem, modes=modes)
         big = pipeline(work / f"n{args.n}", args.n, args.sigma_g, not args.no_dem, reuse=True, modes=modes,
                        aggregate=args.aggregate)
+        report(big, small, args.n, modes)
+        if args.copies > 1:
+            from chain import chain
+            from sootdem_cli.io.aggregates import Aggregate, read_aggregate, write_aggregate
+
+            one = read_aggregate(args.aggregate or work / f"n{args.n}" / "generate_tunable" / "state_final.h5",
+                                 type="h5")
+            xs, rs, _ = chain(one.positions, one.radii, args.copies)
+            linked = work / f"chain{args.copies}.h5"
+            write_aggregate(linked, Aggregate(positions=xs, radii=rs), type="h5")
+            print(f"  a chain of {args.copies} copies: N = {len(xs)}", flush=True)
+            # (The DEM generator is not run there: its random placement is O(N^2) in time.)
+            chained = pipeline(work / f"n{len(xs)}", len(xs), args.sigma_g, False, modes=modes, aggregate=linked)
+            report(chained, small, len(xs), modes)
     finally:
         if tmp is not None:
             tmp.cleanup()
-    for mode, (rc, rss, wall) in big.items():
+
+
+def report(results: dict, small: dict, n: int, modes: set[str] | None) -> None:
+    """Each mode's peak at n primaries, per primary against the target, and its marginal bytes above the fixed
+    part (the same mode at 150 primaries)."""
+    for mode, (rc, rss, wall) in results.items():
         if modes is not None and mode not in modes:
             continue
         fixed = small.get(mode, (0, 0, 0.0))[1]
-        per = rss / args.n
-        marginal = (rss - fixed) / (args.n - 150) if fixed else float("nan")
+        per = rss / n
+        marginal = (rss - fixed) / (n - 150) if fixed else float("nan")
         verdict = "met" if per < TARGET else "not met"
         status = "" if rc == 0 else f" (exit {rc}{': not coagulated, as expected' if 'dem' in mode else ''})"
-        print(f"  {mode:<19} peak {rss / 2**20:7.0f} MiB = {per:6.0f} B/primary ({verdict}); at 150 primaries "
-              f"{fixed / 2**20:5.0f} MiB; marginal {marginal:6.0f} B/primary; {wall:5.1f} s{status}", flush=True)
+        print(f"  N = {n}: {mode:<19} peak {rss / 2**20:7.0f} MiB = {per:6.0f} B/primary ({verdict}); at 150 "
+              f"primaries {fixed / 2**20:5.0f} MiB; marginal {marginal:6.0f} B/primary; {wall:5.1f} s{status}",
+              flush=True)
 
 
 if __name__ == "__main__":

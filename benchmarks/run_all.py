@@ -39,7 +39,8 @@ SCRIPTS = {
     "scenes.py": ([], []),
     "ordering.py": (["--n", "1000", "1000000", "--orders", "input", "auto", "shuffled", "shuffled+auto"],
                     ["--n", "1000", "100000", "--orders", "input", "auto", "shuffled", "shuffled+auto"]),
-    "memory.py": ([], ["--n", "20000", "--no-dem"]),
+    # The full run measures 10^5 primaries, then a chain of 10 copies (10^6), where the target can be met.
+    "memory.py": (["--copies", "10"], ["--n", "20000", "--no-dem"]),
     "sweep.py": (["--repeat", "2"], ["--repeat", "1"]),
 }
 
