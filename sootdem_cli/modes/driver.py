@@ -49,8 +49,6 @@ CHUNK_WALL_SECONDS = 0.5
 # API's progress callback, sootdem_cli.api.run); a context variable, so that threads of a sweep keep theirs.
 PROGRESS_CALLBACK: contextvars.ContextVar = contextvars.ContextVar("sootdem_progress_callback", default=None)
 
-
-
 # From this many primaries a run hands the memory its set-up and each dump freed back to the system
 # (release_freed_memory); smaller runs hold too little for it to matter and skip the call.
 RELEASE_MIN_PARTICLES = 10_000
@@ -82,8 +80,9 @@ def energy_scale(e: dict) -> float:
     """What the energy balance error is relative to, from Simulation.energies(): the kinetic energy, every
     stored potential (the stored energies after the two kinetic ones) by its size, the dissipated energy and
     the size of the external work."""
-    return (e["kinetic"] + sum(abs(e.get(k, 0.0)) for k in STORED_NAMES[E_CONTACT:])) + (e["dissipated"]
-                                                                                      + abs(e["work"]))
+    stored = e["kinetic"] + sum(abs(e.get(k, 0.0)) for k in STORED_NAMES[E_CONTACT:])
+    return stored + (e["dissipated"] + abs(e["work"]))
+
 
 class RunLog:
     """What a run says while it runs: on stderr a bar in a terminal, else a line every LINE_EVERY_S (a batch
