@@ -112,8 +112,9 @@ def test_torsion_reference_acts_on_contacts_and_facets_too():
     w = np.array([1e7 * N_OBLIQUE, [0.0, 0.0, 0.0]])
     for torsion, on_normal in (("corrected", True), ("reference", False)):
         sim = _run({"run": {"dt": 1e-13}, "contact": {}, "model": {"torsion": torsion}}, x, w=w, steps=5)
-        slot = int(np.nonzero(sim.state.pairs.nbr[sim.state.pairs.row_start[0]:sim.state.pairs.row_start[1]] == 1)[0][0])
-        xi = sim.state.pairs.hist[sim.state.pairs.row_start[0] + slot, 2]
+        pairs = sim.state.pairs
+        slot = pairs.row_start[0] + int(np.nonzero(pairs.nbr[pairs.row_start[0]:pairs.row_start[1]] == 1)[0][0])
+        xi = pairs.hist[pairs.hslot[slot], 2]
         assert np.linalg.norm(xi) > 0.0
         sin = np.linalg.norm(np.cross(xi, N_OBLIQUE)) / np.linalg.norm(xi)
         assert (sin < 1e-9) if on_normal else (sin > 0.5), sin
@@ -275,7 +276,7 @@ def test_first_step_reference_advances_the_springs_at_the_start():
     b = Simulation(make_scene(_with_model(tables, first_step="reference") | {"contact": {}}, x, v=v), threads=1)
     assert not a.state.pairs.hist.any()
     # Two evaluations at x_0, each advancing the sliding spring by v dt: with v_0 and with v_-1/2.
-    slot = a.state.pairs.row_start[0]
+    slot = b.state.pairs.hslot[b.state.pairs.row_start[0]]
     assert np.linalg.norm(b.state.pairs.hist[slot, 0]) > 1.9 * 0.5 * 1e-13 * (1 - N_OBLIQUE[2] ** 2) ** 0.5
     assert not np.array_equal(a.state.particles.v, b.state.particles.v)
     # Without any force at the start (a gap), the two starts are the same, bit for bit.

@@ -61,7 +61,7 @@ def _body_energy(x, radius, tris, oz, hist, P, base, A, h0, use_vdw, fmax, dc, r
 def stored_energies(particles, pairs, necks, bodies, params):
     x, v, w, radius, mass, inertia = particles.x, particles.v, particles.w, particles.radius, particles.mass, \
         particles.inertia
-    row_start, nbr, hist, pstate = pairs.row_start, pairs.nbr, pairs.hist, pairs.pstate
+    row_start, nbr, hist, hslot, pstate = pairs.row_start, pairs.nbr, pairs.hist, pairs.hslot, pairs.pstate
     neck_ij, neck_hist, neck_alive = necks.ij, necks.hist, necks.alive
     sub_tris, tip_tris, body_hist, tip_state = bodies.sub_tris, bodies.tip_tris, bodies.hist, bodies.tip_state
     P = params.P
@@ -83,8 +83,9 @@ def stored_energies(particles, pairs, necks, bodies, params):
                 delta = radius[i] + radius[j] - d
                 if delta > 0.0:
                     out[E_CONTACT] += 0.5 * P[p.CONTACT + p.K_N] * delta * delta
-                    out[E_CONTACT] += spring_energy(hist, s, P[p.CONTACT + p.K_T], P[p.CONTACT + p.K_R],
-                                                    P[p.CONTACT + p.K_O])
+                    if hslot[s] >= 0:
+                        out[E_CONTACT] += spring_energy(hist, hslot[s], P[p.CONTACT + p.K_T],
+                                                        P[p.CONTACT + p.K_R], P[p.CONTACT + p.K_O])
             if use_vdw and d < P[p.VDW_RC]:
                 out[E_VDW] += hamaker_energy(d, radius[i], radius[j], P[p.VDW_A], P[p.VDW_H0], P[p.VDW_RC])
             if use_coat and d < P[p.COAT_RC]:

@@ -51,8 +51,8 @@ def soft_split_weight(gap, split):
 
 
 @njit(**KERNEL)
-def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt, soft_weight, f_out, fs_out,
-              tq_out, acc, cnt):
+def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, hslot, pstate, P, flags, dt, soft_weight, f_out,
+              fs_out, tq_out, acc, cnt):
     """Contacts of rows lo..hi-1 into ``f_out``, and, unless ``soft_weight`` is 0 (a step between two
     multiple-time-stepping impulses), their soft pair forces into ``fs_out``, without the weight.
 
@@ -125,7 +125,14 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
             if use_contact and (st & BONDED) == 0:
                 delta = rsum - d
                 if delta > 0.0:
-                    dmp, frc = spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, s, P, p.CONTACT,
+                    h = hslot[s]
+                    if h < 0:
+                        # A pair that was too far to touch before this rebuild (neighbors.NEAR) touches: the
+                        # rebuild came too late, which the skin test rules out. The run stops with a
+                        # non-finite force on i rather than going on without the contact's springs.
+                        f_out[i, 0] = np.nan
+                        continue
+                    dmp, frc = spring_pair(i, j, nx, ny, nz, delta, v, w, vp, wp, radius, hist, h, P, p.CONTACT,
                                            False, flags, dt, f_out, tq_out)
                     damp += dmp
                     fric += frc
@@ -133,7 +140,7 @@ def pair_rows(lo, hi, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, 
                     n_contact += 1
                 elif (st & TOUCHING) != 0:
                     # The contact opened: its shear springs relax, their energy is lost as heat.
-                    fric += release_springs(hist, s, P[p.CONTACT + p.K_T], P[p.CONTACT + p.K_R],
+                    fric += release_springs(hist, hslot[s], P[p.CONTACT + p.K_T], P[p.CONTACT + p.K_R],
                                             P[p.CONTACT + p.K_O])
                     pstate[s] = st & ~TOUCHING
             gap = d - rsum
@@ -361,8 +368,8 @@ def forces_serial(particles, pairs, necks, bodies, params, scratch, vp, wp, t, d
         fs[:, :] = 0.0
     acc0 = scratch.acc[0]
     cnt0 = scratch.cnt[0]
-    pair_rows(0, n, x, v, w, vp, wp, radius, pairs.row_start, pairs.nbr, pairs.hist, pairs.pstate, P, flags, dt,
-              soft_weight, f, fs, tq, acc0, cnt0)
+    pair_rows(0, n, x, v, w, vp, wp, radius, pairs.row_start, pairs.nbr, pairs.hist, pairs.hslot, pairs.pstate, P, flags,
+              dt, soft_weight, f, fs, tq, acc0, cnt0)
     if (flags & p.EFF_NECK) != 0:
         neck_range(0, necks.ij.shape[0], x, v, w, vp, wp, radius, necks.ij, necks.hist, necks.alive, P, flags, dt, f,
                    tq, acc0, cnt0)
@@ -401,8 +408,8 @@ def sum_rows(out, buf, lo, hi, n_chunks):
 
 
 @njit(**KERNEL, inline="always")
-def pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, chunk_rows, neck_ij, neck_hist, neck_alive,
-               neck_chunks, aligned, P, IP, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt):
+def pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, hslot, pstate, chunk_rows, neck_ij, neck_hist,
+               neck_alive, neck_chunks, aligned, P, IP, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt):
     """The first phase of a threaded evaluation: chunk c's pairs and necks into its own force buffers (no
     two chunks write one buffer), its accumulators and counters reset first. With the necks ``aligned`` to
     the rows (neighbors.align_neck_chunks) a chunk writes no row before its first one, and clears only the
@@ -417,8 +424,8 @@ def pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, chunk_r
         clear_rows(fsbuf, c, first)
     acc[c][:] = 0.0
     cnt[c][:] = 0
-    pair_rows(chunk_rows[c], chunk_rows[c + 1], x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, P, flags, dt,
-              soft_weight, fb, fsbuf[c], tb, acc[c], cnt[c])
+    pair_rows(chunk_rows[c], chunk_rows[c + 1], x, v, w, vp, wp, radius, row_start, nbr, hist, hslot, pstate, P, flags,
+              dt, soft_weight, fb, fsbuf[c], tb, acc[c], cnt[c])
     if (flags & p.EFF_NECK) != 0:
         neck_range(neck_chunks[c], neck_chunks[c + 1], x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P,
                    flags, dt, fb, tb, acc[c], cnt[c])
@@ -465,11 +472,11 @@ def forces_chunked(particles, pairs, necks, bodies, params, scratch, vp, wp, t, 
     after the other: the two phases that the region's threads run between barriers, with their arithmetic."""
     x, v, w, radius, f, fs, tq = particles.x, particles.v, particles.w, particles.radius, particles.f, particles.fs, \
         particles.tq
-    row_start, nbr, hist, pstate, chunk_rows = pairs
+    row_start, nbr, hist, hslot, pstate, chunk_rows = pairs
     fbuf, tqbuf, fsbuf, acc, cnt = scratch.fbuf, scratch.tqbuf, scratch.fsbuf, scratch.acc, scratch.cnt
     aligned = scratch.aligned[0] != 0
     for c in range(fbuf.shape[0]):
-        pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, chunk_rows, necks.ij, necks.hist,
+        pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, hslot, pstate, chunk_rows, necks.ij, necks.hist,
                    necks.alive, necks.chunks, aligned, params.P, params.IP, dt, soft_weight, fbuf, tqbuf, fsbuf, acc,
                    cnt)
     for c in range(fbuf.shape[0]):

@@ -60,19 +60,32 @@ def split_reach(P, IP):
 
 
 @njit(**KERNEL)
+def soft_cutoff(P, IP):
+    """Centre-distance cutoff of the soft pair forces the scene has (0 without any): with the contact
+    distance r_i + r_j, the reach of a pair's forces (neighbors.build)."""
+    flags = IP[p.FLAGS]
+    cut = 0.0
+    if (flags & p.EFF_VDW) != 0:
+        cut = max(cut, P[p.VDW_RC])
+    if (flags & p.EFF_COAT_PAIR) != 0:
+        cut = max(cut, P[p.COAT_RC])
+    return cut
+
+
+@njit(**KERNEL)
 def rebuild_lists(particles, pairs, necks, params, scratch):
     """New neighbour list (history carried) from the current positions, which become the reference of the
     skin test, split into a chunk per force buffer of scratch; the necks' chunks follow its rows where they
     can (neighbors.align_neck_chunks)."""
     x = particles.x
     P = params.P
-    row_start, nbr, hist, pstate, chunk_rows = build(x, particles.radius, P[p.LIST_RADIUS],
-                                                     contact_reach(P, params.IP), split_reach(P, params.IP),
-                                                     pairs.row_start, pairs.nbr, pairs.hist, pairs.pstate,
-                                                     necks.ij, necks.alive, scratch.fbuf.shape[0])
+    row_start, nbr, hist, hslot, pstate, chunk_rows = build(
+        x, particles.radius, P[p.LIST_RADIUS], soft_cutoff(P, params.IP), P[p.SKIN], contact_reach(P, params.IP),
+        split_reach(P, params.IP), pairs.row_start, pairs.nbr, pairs.hist, pairs.hslot, pairs.pstate, necks.ij,
+        necks.alive, scratch.fbuf.shape[0])
     particles.x_ref[:, :] = x
     scratch.aligned[0] = align_neck_chunks(necks.ij, chunk_rows, necks.chunks)
-    return Pairs(row_start, nbr, hist, pstate, chunk_rows)
+    return Pairs(row_start, nbr, hist, hslot, pstate, chunk_rows)
 
 
 @njit(**KERNEL)
@@ -151,7 +164,7 @@ def break_chunks(step, x, radius, pairs, necks, params, acc, ledger):
     for c in range(acc.shape[0]):
         acc[c, p.A_FRACTURE] = 0.0
         n_broken += break_range(necks.chunks[c], necks.chunks[c + 1], step, x, radius, pairs.row_start, pairs.nbr,
-                                pairs.hist, pairs.pstate, necks.ij, necks.hist, necks.alive, necks.strength,
+                                pairs.hist, pairs.hslot, pairs.pstate, necks.ij, necks.hist, necks.alive, necks.strength,
                                 necks.break_step, necks.break_mode, params.P, params.IP[p.FLAGS], acc[c], p.A_FRACTURE)
     book_fracture(acc, ledger)
     return n_broken
@@ -437,7 +450,7 @@ def team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, par
     x, v, w, vp, wp, f, fs, tq = particles.x, particles.v, particles.w, particles.vp, particles.wp, particles.f, \
         particles.fs, particles.tq
     radius, inv_mass, inv_inertia, x_ref = particles.radius, particles.inv_mass, particles.inv_inertia, particles.x_ref
-    row_start, nbr, hist, pstate, chunk_rows = pairs
+    row_start, nbr, hist, hslot, pstate, chunk_rows = pairs
     neck_ij, neck_hist, neck_alive, neck_chunks = necks.ij, necks.hist, necks.alive, necks.chunks
     neck_strength, neck_break_step, neck_break_mode = necks.strength, necks.break_step, necks.break_mode
     fbuf, tqbuf, fsbuf, acc, cnt = scratch.fbuf, scratch.tqbuf, scratch.fsbuf, scratch.acc, scratch.cnt
@@ -480,7 +493,7 @@ def team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, par
                             status[1] = s
                         break
                 drift = True
-                pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, pstate, chunk_rows, neck_ij, neck_hist,
+                pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, hslot, pstate, chunk_rows, neck_ij, neck_hist,
                            neck_alive, neck_chunks, aligned, P, IP, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt)
                 barrier(sync, n_threads)
                 primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, chunk_rows, aligned, bodies, params, t_new, dt,
@@ -495,7 +508,7 @@ def team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, par
                 mine[p.TM_BROKEN] = 0.0
                 if breaking and bad < 0:
                     mine[p.TM_BROKEN] = break_range(neck_chunks[c], neck_chunks[c + 1], step + 1, x, radius,
-                                                    row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive,
+                                                    row_start, nbr, hist, hslot, pstate, neck_ij, neck_hist, neck_alive,
                                                     neck_strength, neck_break_step, neck_break_mode, P, flags, acc[c],
                                                     p.A_FRACTURE)
                 # Thread 0 writes the count in this step's tail, after the barrier below.
@@ -530,7 +543,7 @@ def team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, par
                     # Rare: as in serial_steps, the forces again without the broken necks. The first barrier
                     # keeps the accumulators until thread 0 has booked them.
                     barrier(sync, n_threads)
-                    pair_phase(c, x, v, w, v, w, radius, row_start, nbr, hist, pstate, chunk_rows, neck_ij,
+                    pair_phase(c, x, v, w, v, w, radius, row_start, nbr, hist, hslot, pstate, chunk_rows, neck_ij,
                                neck_hist, neck_alive, neck_chunks, aligned, P, IP, 0.0, soft_weight, fbuf, tqbuf, fsbuf,
                                acc, cnt)
                     barrier(sync, n_threads)

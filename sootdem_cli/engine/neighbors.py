@@ -1,10 +1,15 @@
-"""Cell-list neighbour search and the half neighbour list with per-pair contact history.
+"""Cell-list neighbour search and the half neighbour list with per-contact history.
 
 The list holds each pair once (i < j) in compressed-row form, rows sorted by j, so a pair's slot is found
 by binary search. Memory is O(N): the cells are not a dense grid but the particles sorted by the linear
-key of their cell, so a sparse fractal aggregate costs no more than a dense one. History (tangential,
-rolling and torsional springs) and the pair state byte live in the pair's slot and are carried over to the
-new list at every rebuild; a pair that left the list had no contact, so nothing is lost.
+key of their cell, so a sparse fractal aggregate costs no more than a dense one. A pair is listed while its
+centre distance is below its own reach, max(soft cutoff, r_i + r_j) + skin, not the largest radii's.
+
+The pair state byte lives in the pair's slot. History (tangential, rolling and torsional springs, 72 B)
+exists only for the pairs that can touch before the next rebuild (NEAR, or TOUCHING): ``hslot[s]`` is the
+pair's row of ``hist``, -1 for the others (at 10^5 log-normal primaries most listed pairs are vdW partners
+that never touch). Both are carried over to the new list at every rebuild; a pair that left the list, or lost
+its history row, had no contact, and a pair without contact holds zero springs, so nothing is lost.
 """
 
 from __future__ import annotations
@@ -61,14 +66,15 @@ def _cell_of(x, i, lo0, lo1, lo2, cell):
 
 
 @njit(**KERNEL, parallel=True)
-def _scan(x, radius_list, lo0, lo1, lo2, cell, nx, ny, nz, sorted_keys, order, row_start, nbr, fill):
-    """Count (fill=False) or store (fill=True) the neighbours j > i of every i; race-free per row."""
+def _scan(x, radius, soft_cut, skin, lo0, lo1, lo2, cell, nx, ny, nz, sorted_keys, order, row_start, nbr, fill):
+    """Count (fill=False) or store (fill=True) the neighbours j > i of every i closer than their reach,
+    max(soft_cut, r_i + r_j) + skin (no cell holds a partner beyond the cell size); race-free per row."""
     n = x.shape[0]
-    r2 = radius_list * radius_list
     counts = np.zeros(n, np.int64)
     for i in prange(n):
         ci, cj, ck = _cell_of(x, i, lo0, lo1, lo2, cell)
         c = 0
+        ri = radius[i]
         base = row_start[i] if fill else 0
         for a in range(max(ci - 1, 0), min(ci + 2, nx)):
             for b in range(max(cj - 1, 0), min(cj + 2, ny)):
@@ -83,7 +89,8 @@ def _scan(x, radius_list, lo0, lo1, lo2, cell, nx, ny, nz, sorted_keys, order, r
                         dx = x[i, 0] - x[j, 0]
                         dy = x[i, 1] - x[j, 1]
                         dz = x[i, 2] - x[j, 2]
-                        if dx * dx + dy * dy + dz * dz < r2:
+                        reach = max(soft_cut, ri + radius[j]) + skin
+                        if dx * dx + dy * dy + dz * dz < reach * reach:
                             if fill:
                                 nbr[base + c] = j
                             c += 1
@@ -118,17 +125,41 @@ def find_slot(row_start, nbr, i, j):
 
 
 @njit(**KERNEL, parallel=True)
-def _carry(row_start, nbr, old_start, old_nbr, old_hist, old_state, hist, state):
+def _carry_state(row_start, nbr, old_start, old_nbr, old_state, state, old_of):
+    """Each new pair's slot in the old list (``old_of``, -1 if it is new) and its TOUCHING bit from there."""
     n = row_start.shape[0] - 1
     for i in prange(n):
         for s in range(row_start[i], row_start[i + 1]):
-            j = nbr[s]
-            o = find_slot(old_start, old_nbr, i, j)
+            o = find_slot(old_start, old_nbr, i, nbr[s])
+            old_of[s] = o
             if o >= 0:
                 state[s] = old_state[o] & TOUCHING
+
+
+@njit(**KERNEL, parallel=True)
+def _carry_history(old_of, old_hslot, old_hist, hslot, hist):
+    for s in prange(hslot.shape[0]):
+        h = hslot[s]
+        o = old_of[s]
+        if h >= 0 and o >= 0:
+            oh = old_hslot[o]
+            if oh >= 0:
                 for m in range(3):
                     for c in range(3):
-                        hist[s, m, c] = old_hist[o, m, c]
+                        hist[h, m, c] = old_hist[oh, m, c]
+
+
+@njit(**KERNEL)
+def _history_slots(state, hslot):
+    """A row of history for each pair that can touch before the next rebuild, in list order; returns how many."""
+    k = 0
+    for s in range(state.shape[0]):
+        if (state[s] & (NEAR | TOUCHING)) != 0:
+            hslot[s] = k
+            k += 1
+        else:
+            hslot[s] = -1
+    return k
 
 
 @njit(**KERNEL)
@@ -169,18 +200,19 @@ def _mark_near(x, radius, row_start, nbr, near_gap, split_gap, state):
 
 
 @njit(**KERNEL)
-def build(x, radius, radius_list, near_gap, split_gap, old_start, old_nbr, old_hist, old_state, neck_ij, neck_alive,
-          n_chunks):
-    """A new half list of every pair closer than ``radius_list`` (centre distance), history carried over;
-    pairs whose surface gap is below ``near_gap`` are marked NEAR, below ``split_gap`` SPLIT_NEAR (inf marks
-    every pair; a negative split_gap none).
+def build(x, radius, radius_list, soft_cut, skin, near_gap, split_gap, old_start, old_nbr, old_hist, old_hslot,
+          old_state, neck_ij, neck_alive, n_chunks):
+    """A new half list of every pair closer than its reach max(soft_cut, r_i + r_j) + skin (centre distance;
+    ``radius_list``, the largest reach, sizes the cells), state and history carried over; pairs whose
+    surface gap is below ``near_gap`` are marked NEAR (and get a history row), below ``split_gap`` SPLIT_NEAR
+    (inf marks every pair; a negative split_gap none).
 
-    Returns (row_start, nbr, hist, state, chunk_rows).
+    Returns (row_start, nbr, hist, hslot, state, chunk_rows).
     """
     n = x.shape[0]
     if n == 0:
-        return (np.zeros(1, np.int64), np.zeros(0, np.int64), np.zeros((0, 3, 3)), np.zeros(0, np.uint8),
-                np.zeros(n_chunks + 1, np.int64))
+        return (np.zeros(1, np.int64), np.zeros(0, np.int64), np.zeros((0, 3, 3)), np.zeros(0, np.int32),
+                np.zeros(0, np.uint8), np.zeros(n_chunks + 1, np.int64))
     lo0, lo1, lo2, nx, ny, nz, cell = _cell_setup(x, radius_list)
     keys = np.empty(n, np.int64)
     for i in range(n):
@@ -190,23 +222,29 @@ def build(x, radius, radius_list, near_gap, split_gap, old_start, old_nbr, old_h
     sorted_keys = keys[order]
     row_start = np.zeros(n + 1, np.int64)
     dummy = np.zeros(0, np.int64)
-    counts = _scan(x, radius_list, lo0, lo1, lo2, cell, nx, ny, nz, sorted_keys, order, row_start, dummy,
+    counts = _scan(x, radius, soft_cut, skin, lo0, lo1, lo2, cell, nx, ny, nz, sorted_keys, order, row_start, dummy,
                    False)
     for i in range(n):
         row_start[i + 1] = row_start[i] + counts[i]
-    nbr = np.empty(row_start[n], np.int64)
-    _scan(x, radius_list, lo0, lo1, lo2, cell, nx, ny, nz, sorted_keys, order, row_start, nbr, True)
-    hist = np.zeros((row_start[n], 3, 3))
-    state = np.zeros(row_start[n], np.uint8)
-    if old_start.shape[0] == n + 1:
-        _carry(row_start, nbr, old_start, old_nbr, old_hist, old_state, hist, state)
+    n_pairs = row_start[n]
+    nbr = np.empty(n_pairs, np.int64)
+    _scan(x, radius, soft_cut, skin, lo0, lo1, lo2, cell, nx, ny, nz, sorted_keys, order, row_start, nbr, True)
+    state = np.zeros(n_pairs, np.uint8)
+    carried = old_start.shape[0] == n + 1
+    old_of = np.full(n_pairs if carried else 0, -1, np.int64)
+    if carried:
+        _carry_state(row_start, nbr, old_start, old_nbr, old_state, state, old_of)
     for k in range(neck_ij.shape[0]):
         if neck_alive[k]:
             s = find_slot(row_start, nbr, neck_ij[k, 0], neck_ij[k, 1])
             if s >= 0:
                 state[s] |= BONDED
     _mark_near(x, radius, row_start, nbr, near_gap, split_gap, state)
-    return row_start, nbr, hist, state, _chunks(row_start, n_chunks)
+    hslot = np.empty(n_pairs, np.int32)
+    hist = np.zeros((_history_slots(state, hslot), 3, 3))
+    if carried:
+        _carry_history(old_of, old_hslot, old_hist, hslot, hist)
+    return row_start, nbr, hist, hslot, state, _chunks(row_start, n_chunks)
 
 
 @njit(**KERNEL)
@@ -240,11 +278,11 @@ def align_neck_chunks(neck_ij, chunk_rows, neck_chunks):
 
 
 def list_radius(pair_cutoff: float, max_radius: float, skin: float) -> float:
-    """Centre distance of the list: the largest interaction range plus the skin."""
+    """Largest centre distance of the list (its cell size): the largest interaction range plus the skin."""
     return max(pair_cutoff, 2.0 * max_radius) + skin
 
 
 def empty_list(n: int, n_chunks: int):
-    return (np.zeros(n + 1, np.int64), np.zeros(0, np.int64), np.zeros((0, 3, 3)), np.zeros(0, np.uint8),
-            np.zeros(n_chunks + 1, np.int64))
+    return (np.zeros(n + 1, np.int64), np.zeros(0, np.int64), np.zeros((0, 3, 3)), np.zeros(0, np.int32),
+            np.zeros(0, np.uint8), np.zeros(n_chunks + 1, np.int64))
 

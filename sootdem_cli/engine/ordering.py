@@ -77,11 +77,15 @@ def relabel(state, order: np.ndarray) -> np.ndarray:
     nbr = hi[by_pair]
     del lo, hi
     pstate = pr.pstate[by_pair]
-    hist = pr.hist[by_pair]
+    hslot = pr.hslot[by_pair]
+    # The history rows stay where they are (each pair keeps its row); the pairs whose primaries traded
+    # places see their springs from the other side.
+    hist = pr.hist.copy()
+    swapped = hslot[swap[by_pair]]
+    swap_springs(hist, swapped[swapped >= 0])
     pr = None
-    swap_springs(hist, swap[by_pair])
-    del swap, by_pair
-    state.pairs = Pairs(row_start=row_start, nbr=nbr, hist=hist, pstate=pstate,
+    del swap, by_pair, swapped
+    state.pairs = Pairs(row_start=row_start, nbr=nbr, hist=hist, hslot=hslot, pstate=pstate,
                         chunk_rows=_chunks(row_start, n_chunks))
 
     nk = state.necks

@@ -37,11 +37,14 @@ class Particles(NamedTuple):
 
 
 class Pairs(NamedTuple):
-    """The half neighbour list (rows ``row_start``, partners ``nbr``), each pair's shear-spring history and
-    state bits (neighbors.NEAR, BONDED, TOUCHING), and the rows of each thread's chunk."""
+    """The half neighbour list (rows ``row_start``, partners ``nbr``), the shear-spring histories of the pairs
+    that can touch (``hist``, one row each) and each pair's row there (``hslot``, -1 for a pair that cannot
+    touch before the next rebuild), each pair's state bits (neighbors.NEAR, BONDED, TOUCHING), and the rows
+    of each thread's chunk."""
     row_start: np.ndarray
     nbr: np.ndarray
     hist: np.ndarray
+    hslot: np.ndarray
     pstate: np.ndarray
     chunk_rows: np.ndarray
 

@@ -245,14 +245,15 @@ def neck_energies(particles, necks, params):
 @njit(**KERNEL)
 def break_necks(step, x, radius, pairs, necks, params, ledger):
     """Break the necks whose strain exceeds their threshold; the pair becomes an ordinary contact pair."""
-    return break_range(0, necks.ij.shape[0], step, x, radius, pairs.row_start, pairs.nbr, pairs.hist, pairs.pstate,
+    return break_range(0, necks.ij.shape[0], step, x, radius, pairs.row_start, pairs.nbr, pairs.hist, pairs.hslot,
+                       pairs.pstate,
                        necks.ij, necks.hist, necks.alive, necks.strength, necks.break_step, necks.break_mode,
                        params.P, params.IP[p.FLAGS], ledger, p.L_FRACTURE)
 
 
 @njit(**KERNEL, inline="always")
-def break_range(k0, k1, step, x, radius, row_start, nbr, hist, pstate, neck_ij, neck_hist, neck_alive, neck_strength,
-                neck_break_step, neck_break_mode, P, flags, energy, slot):
+def break_range(k0, k1, step, x, radius, row_start, nbr, hist, hslot, pstate, neck_ij, neck_hist, neck_alive,
+                neck_strength, neck_break_step, neck_break_mode, P, flags, energy, slot):
     """break_necks on necks k0..k1-1 (a thread's share, loop.team_steps: each neck owns its pair's slot, so
     the shares touch disjoint memory); their fracture energy is added to energy[slot]. Returns how many broke."""
     by_psi = (flags & p.BREAK_PSI) != 0
@@ -295,8 +296,10 @@ def break_range(k0, k1, step, x, radius, row_start, nbr, hist, pstate, neck_ij, 
         s = find_slot(row_start, nbr, i, j)
         if s >= 0:
             pstate[s] = pstate[s] & ~(BONDED | TOUCHING)
-            for m in range(3):
-                for c in range(3):
-                    hist[s, m, c] = 0.0
+            h = hslot[s]
+            if h >= 0:
+                for m in range(3):
+                    for c in range(3):
+                        hist[h, m, c] = 0.0
         n_broken += 1
     return n_broken
