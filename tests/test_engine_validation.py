@@ -458,6 +458,55 @@ def test_contact_steps_skip_only_pairs_that_cannot_touch():
     np.testing.assert_array_equal(skin.state.particles.v, every.state.particles.v)
 
 
+def test_the_list_holds_each_pair_within_its_own_reach_and_history_only_where_it_can_touch():
+    """Polydisperse primaries: a pair is listed while its centre distance is below max(soft cutoff,
+    r_i + r_j) + skin (not the largest radii's reach), and only the pairs within the skin of contact (or
+    touching) hold a row of shear-spring history; under a fixed rebuild period every pair holds one."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(7)
+    radius = R * np.exp(0.4 * rng.standard_normal(400))
+    x = rng.uniform(0.0, 6e-7, size=(400, 3))
+    rc = 42e-9
+    for period in (None, 20):
+        tables = {"run": {"dt": 1e-14, "r_verlet": rc, "neighbor_update_period": period}, "contact": {},
+                  "vdw": {"A": 1e-19, "h0": 1e-9}}
+        sim = Simulation(make_scene(tables, x, radius), threads=1)
+        pairs = sim.state.pairs
+        skin = sim.state.params.P[p.SKIN]
+        i = np.repeat(np.arange(len(x)), np.diff(pairs.row_start))
+        j = pairs.nbr
+        every = cKDTree(x).query_pairs(2 * radius.max() + rc + skin, output_type="ndarray")
+        d = np.linalg.norm(x[every[:, 0]] - x[every[:, 1]], axis=1)
+        rsum = radius[every[:, 0]] + radius[every[:, 1]]
+        within = every[d < np.maximum(rc, rsum) + skin]
+        assert len(within) < len(every)  # the largest radii's reach would list more
+        assert sorted(map(tuple, np.sort(within, axis=1))) == sorted(zip(i.tolist(), j.tolist()))
+        gap = np.linalg.norm(x[i] - x[j], axis=1) - radius[i] - radius[j]
+        has_row = pairs.hslot >= 0
+        if period is None:
+            np.testing.assert_array_equal(has_row, gap < skin)
+            assert 0 < has_row.sum() < len(j)
+        else:
+            assert has_row.all()
+        assert len(pairs.hist) == has_row.sum()
+        assert sorted(pairs.hslot[has_row]) == list(range(len(pairs.hist)))
+
+
+def test_a_contact_without_a_history_row_stops_the_run():
+    """A touching pair without a row of history (the skin test makes it impossible) stops the run with a
+    diagnostic instead of stepping on without the contact's springs."""
+    from sootdem_cli.errors import RunError
+
+    x = np.array([[0.0, 0.0, 0.0], [2 * R - 1e-10, 0.0, 0.0]])
+    sim = Simulation(make_scene({"run": {"dt": 5e-14}, "contact": {}}, x), threads=1)
+    sim.run(10)
+    assert sim.state.pairs.hslot[0] == 0 and sim.counters()["contact"] > 0
+    sim.state.pairs.hslot[0] = -1
+    with pytest.raises(RunError, match=r"primary 0 became non-finite"):
+        sim.run(10)
+
+
 def test_parallel_path_matches_the_serial_one():
     """Above PARALLEL_MIN_PARTICLES the engine splits the work into per-thread chunks (forces into private
     buffers, integration and state checks by ranges): the same run on one and on two threads agrees to
