@@ -282,3 +282,27 @@ def test_necks_inserted_and_reader_in_nm(tmp_path):
     with TrajectoryReader(p) as r:
         assert r.necks_inserted == 7 and r.unit("particles/primaries/position") == "nm"
         np.testing.assert_allclose(r.particle_values("position")[0], _frame(0)["positions"], rtol=1e-15)
+
+
+def test_held_and_at_once_written_frames_are_the_same(tmp_path, monkeypatch):
+    """Held frames are copies (the caller may change its arrays after append_frame); a frame written before
+    append_frame returns (too large to hold) is written from the caller's arrays: the same file either way."""
+    def contents(path):
+        with TrajectoryReader(path) as r:
+            return [r.frame(k) for k in range(r.n_frames)]
+
+    reference = tmp_path / "reference.h5"
+    _write(reference, range(3))
+    for label, max_pending in (("held", 64 << 20), ("at_once", 1)):
+        monkeypatch.setattr(TrajectoryWriter, "MAX_PENDING_BYTES", max_pending)
+        path = tmp_path / f"{label}.h5"
+        with _writer(path, flush_every_s=3600.0) as w:
+            for k in range(3):
+                frame = _frame(k)
+                w.append_frame(**frame)
+                for name in ("positions", "velocities", "angular_velocities", "radius"):
+                    frame[name][...] = np.nan  # the engine steps on with its arrays
+                assert (len(w._pending) == 0) == (label == "at_once")
+        for a, b in zip(contents(reference), contents(path), strict=True):
+            for key in ("positions", "velocities", "angular_velocities", "radius"):
+                np.testing.assert_array_equal(a[key], b[key], err_msg=f"{label}: {key}")

@@ -35,8 +35,9 @@ def test_released_memory_changes_no_output(tmp_path, monkeypatch):
         run_deck(load_deck(inputs / "deposit_example.toml", SHORT), outputs[name], quiet=True)
         if name == "kept":
             assert not calls
-    # After the set-up, after the simulation's, and after each of the 5 frames (frame 0 and 4 dumps).
-    assert len(calls) == 7
+    # After the set-up, after the simulation's, and in each of the 5 frames (frame 0 and 4 dumps) after the
+    # analysis, after the trajectory's write and after the VTU write.
+    assert len(calls) == 17
     a, b = (_datasets(outputs[k] / "trajectory.h5") for k in ("kept", "released"))
     assert a.keys() == b.keys() and any(k.startswith("particles/") for k in a)
     for key in a:

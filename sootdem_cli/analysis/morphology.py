@@ -178,16 +178,25 @@ def pairs_within_gap(x, r, gap: float, return_gaps: bool = False):
     return pair_search.pairs_within_gap(x, _radii(r, x.shape[0]), gap, return_gaps)
 
 
-def coordination_number(x, r, gap: float | None = None) -> float:
+def coordination_number(x, r, gap: float | None = None, pairs=None) -> float:
     """Mean number of neighbours: 2 * (pairs with surface gap <= ``gap``) / N.
 
     The reference GUI's definition (overlaps count). ``gap`` defaults to mean(r) / 10, the GUI's
-    threshold. A straight chain of N touching spheres gives 2 (N - 1) / N.
+    threshold. A straight chain of N touching spheres gives 2 (N - 1) / N. ``pairs``: those pairs, found
+    already by pairs_within_gap at this gap (a dump that also writes coordination_counts searches once).
     """
     x = _positions(x)
-    r = _radii(r, x.shape[0])
-    gap = default_gap(r) if gap is None else gap
-    return 2.0 * len(pairs_within_gap(x, r, gap)) / x.shape[0]
+    if pairs is None:
+        r = _radii(r, x.shape[0])
+        pairs = pairs_within_gap(x, r, default_gap(r) if gap is None else gap)
+    return 2.0 * len(pairs) / x.shape[0]
+
+
+def coordination_counts(pairs, n: int) -> np.ndarray:
+    """Per primary, how many of ``pairs`` (pairs_within_gap's) it is in: the neighbours within the gap of its
+    surface (the VTU `coordination` field, whose mean is coordination_number at the same gap)."""
+    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+    return np.bincount(pairs.ravel(), minlength=n) if len(pairs) else np.zeros(n, np.int64)
 
 
 def clusters(x, r, gap: float | None = None, bonds=None) -> tuple[np.ndarray, np.ndarray]:

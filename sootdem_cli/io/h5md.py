@@ -403,10 +403,16 @@ class TrajectoryWriter:
                              f"(resuming? call truncate_after first)")
         frame: dict[str, Any] = {"step": int(step), "time": float(time), "particles": {}, "necks": None,
                                  "neck_data": {}, "unit": unit}
+        # A frame that is written before this call returns (no holding, or too large to hold: 10^6 primaries)
+        # is written from the caller's arrays; a held one from copies, which the caller may not change.
+        frame_bytes = sum(int(np.prod(shape)) * np.dtype(dtype).itemsize
+                          for _, data, shape, dtype in per_particle if data is not None)
+        written_now = self.flush_every_s <= 0.0 or self._pending_bytes + frame_bytes > self.MAX_PENDING_BYTES
+        take = np.asarray if written_now else np.array
         for name, data, shape, dtype in per_particle:
             if data is None:
                 continue
-            arr = np.array(data, dtype=dtype)
+            arr = take(data, dtype=dtype)
             if arr.shape != shape:
                 raise ValueError(f"{name} has shape {arr.shape}, expected {shape}")
             if name == "position":

@@ -12,13 +12,6 @@ from sootdem_cli.io.aggregates import Aggregate, read_aggregate, read_neck_vtk
 from sootdem_cli.scene import necks as neck_rules
 
 
-def coordination_counts(x: np.ndarray, r: np.ndarray, gap: float) -> np.ndarray:
-    """Per primary, how many others lie within ``gap`` of its surface (the VTU `coordination` field, whose
-    mean is the coordination number of H5MD and summary.json at the same gap)."""
-    touching = pairs_within_gap(x, r, gap)
-    return np.bincount(touching.ravel(), minlength=len(x)) if len(touching) else np.zeros(len(x), np.int64)
-
-
 def deck_tables(deck) -> dict:
     """The deck's tables as plain dicts (what scene.build.pack_parameters reads)."""
     return {name: dict(values) for name, values in deck.tables.items()}

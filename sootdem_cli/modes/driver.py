@@ -28,7 +28,8 @@ import numpy as np
 
 from sootdem_cli import __version__
 from sootdem_cli.deck.derived import coordination_gap, n_steps
-from sootdem_cli.analysis.morphology import coordination_number, neck_fraction, radius_of_gyration
+from sootdem_cli.analysis.morphology import (coordination_counts, coordination_number, neck_fraction, pairs_within_gap,
+                                             radius_of_gyration)
 from sootdem_cli.engine.energy import E_CONTACT, STORED_NAMES
 from sootdem_cli.engine.simulation import Simulation
 from sootdem_cli.errors import DeckError, RunError
@@ -38,7 +39,6 @@ from sootdem_cli.io.checkpoint import CHECKPOINT, UnreadableCheckpoint, read_che
 from sootdem_cli.io.h5md import TrajectoryWriter, link_h5md_name
 from sootdem_cli.io.run_folder import DiskGuard, begin_writing, deck_digest, disk_full, disk_full_message
 from sootdem_cli.io.vtu import FrameSeries
-from sootdem_cli.modes.common import coordination_counts
 from sootdem_cli.units import summary_units
 
 # Longest stretch of compiled stepping between two looks at Ctrl-C and the progress bar.
@@ -559,7 +559,8 @@ class ModeRun:
         obs = self._ledger(sim)
         necks = sim.alive_necks()
         obs["radius_of_gyration"] = float(radius_of_gyration(x)) if sim.n > 0 else 0.0
-        obs["coordination_number"] = float(coordination_number(x, radius, self.coordination_gap))
+        touching = pairs_within_gap(x, radius, self.coordination_gap)
+        obs["coordination_number"] = float(coordination_number(x, radius, pairs=touching))
         obs["neck_count"] = float(len(necks))
         obs.update(self.observables(sim))
         self.last_observables = obs
@@ -568,7 +569,14 @@ class ModeRun:
         vtu_due = self.frames is not None and (self.n_frames % self.vtu_every == 0 or sim.step >= self.n_steps)
         if vtu_due:
             counts = np.bincount(necks.ravel(), minlength=sim.n) if len(necks) else np.zeros(sim.n, np.int64)
-            coordination = coordination_counts(x, radius, self.coordination_gap)
+            coordination = coordination_counts(touching, sim.n)
+        del touching
+        # What the analysis freed, and then what the trajectory's writer freed, goes back before the next
+        # stage takes its own: at 10^6 primaries each holds 100-200 MiB at its peak, and glibc would keep
+        # their freed pages resident under the next one's (benchmarks/memory_stages.py).
+        large = sim.n >= RELEASE_MIN_PARTICLES
+        if large:
+            release_freed_memory()
         t1 = time.perf_counter()
         self.timings["analysis_s"] += t1 - t0
         sampled = self.sampled_observables(sim)
@@ -577,6 +585,8 @@ class ModeRun:
                                    neck_data=neck_data, observables=obs)
             if sampled is not None:
                 self.traj.append_observables(*sampled)
+            if large:
+                release_freed_memory()
         if vtu_due:
             self.frames.write(sim.step, sim.time, x, radius, v, w, ids,
                               point_data={"neck_count": counts.astype(np.float64),
@@ -585,8 +595,8 @@ class ModeRun:
                               necks=necks, neck_data=neck_data, meshes=self.meshes(sim))
         self.n_frames += 1
         self.timings["dumps"] += 1
-        if sim.n >= RELEASE_MIN_PARTICLES:
-            release_freed_memory()  # what the analysis and the writers of this frame freed
+        if large:
+            release_freed_memory()  # what the VTU writer freed
         self.timings["dumps_s"] += time.perf_counter() - t1
 
     def _flush_outputs(self):

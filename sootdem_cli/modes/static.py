@@ -8,14 +8,14 @@ import time
 import numpy as np
 
 from sootdem_cli import __version__
-from sootdem_cli.analysis.morphology import coordination_number, neck_fraction, radius_of_gyration
+from sootdem_cli.analysis.morphology import (coordination_counts, coordination_number, neck_fraction, pairs_within_gap,
+                                             radius_of_gyration)
 from sootdem_cli.deck.derived import coordination_gap
 from sootdem_cli.io.aggregates import Aggregate, write_aggregate, write_neck_vtk
 from sootdem_cli.io.atomic import atomic_write_text
 from sootdem_cli.io.h5md import TrajectoryWriter, link_h5md_name
 from sootdem_cli.io.run_folder import begin_writing, deck_digest
 from sootdem_cli.io.vtu import FrameSeries
-from sootdem_cli.modes.common import coordination_counts
 from sootdem_cli.modes.driver import jsonable, with_units
 
 
@@ -36,7 +36,8 @@ def write_prepared(deck, outdir, agg: Aggregate, results: dict, started: float, 
                    radii=agg.radii)
     rg = float(radius_of_gyration(agg.positions))
     gap = coordination_gap(deck)
-    cn = float(coordination_number(agg.positions, agg.radii, gap))
+    touching = pairs_within_gap(agg.positions, agg.radii, gap)
+    cn = float(coordination_number(agg.positions, agg.radii, pairs=touching))
     # Necks placed on these positions are at rest: no strain energy yet (the arrays of a run's frames).
     rest = np.zeros(len(necks))
     neck_data = {"strain_energy": rest, "energy_tensile": rest, "energy_shear": rest}
@@ -59,7 +60,7 @@ def write_prepared(deck, outdir, agg: Aggregate, results: dict, started: float, 
         with FrameSeries(outdir) as frames:
             # The point arrays of a time-stepping run's frames (docs/outputs.md), so one ParaView recipe fits all.
             counts = np.bincount(necks.ravel(), minlength=agg.n) if len(necks) else np.zeros(agg.n, np.int64)
-            coordination = coordination_counts(agg.positions, agg.radii, gap)
+            coordination = coordination_counts(touching, agg.n)
             fixed = agg.fixed if agg.fixed is not None else np.zeros(agg.n, bool)
             frames.write(0, 0.0, agg.positions, agg.radii, velocities, spins, ids=np.arange(agg.n),
                          point_data={"neck_count": counts.astype(np.float64),
