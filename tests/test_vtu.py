@@ -164,3 +164,27 @@ def test_a_frame_written_piece_by_piece_is_the_frame_written_whole(tmp_path, mon
     mesh = meshio.read(tmp_path / "3" / "frames" / "particles_00000.vtu")
     assert np.allclose(mesh.points, _frame(1)["positions"])
     assert np.array_equal(mesh.point_data["id"], np.arange(N) + 100)
+
+
+def test_cells_and_joined_cell_arrays_made_piece_by_piece_are_the_arrays_written_whole(monkeypatch):
+    """The primaries' vertex cells, given by their count, and cell arrays joined from parts (_Run: the id -1
+    of a neck, the NaN of a neck field on a primary), made a piece at a time, are the bytes of the same cells
+    and arrays given whole, across piece boundaries."""
+    from sootdem_cli.io import vtu
+
+    rng = np.random.default_rng(2)
+    n, k = 1000, 700
+    x = rng.normal(size=(n, 3))
+    pairs = rng.integers(0, n, size=(k, 2))
+    energy = rng.normal(size=k)
+    whole = {"id": np.concatenate([np.arange(n), np.full(k, -1)]),
+             "strain_energy": np.concatenate([np.full(n, np.nan), energy])}
+    joined = {"id": [np.arange(n), vtu._Run(-1, 0, k, np.int64)],
+              "strain_energy": [vtu._Run(np.nan, 0, n, np.float64), energy]}
+    for piece in (3 << 18, 999, 24):
+        monkeypatch.setattr(vtu, "_BASE64_PIECE", piece)
+        a = b"".join(vtu.vtu_chunks(x, [(vtu.VERTEX, np.arange(n).reshape(-1, 1)), (vtu.LINE, pairs)],
+                                    cell_data=whole))
+        b = b"".join(vtu.vtu_chunks(x, [(vtu.VERTEX, n), (vtu.LINE, pairs)], cell_data=joined))
+        assert a == b, piece
+

@@ -69,44 +69,104 @@ VERTEX, LINE, TRIANGLE = 1, 3, 5      # VTK cell type ids
 _BASE64_PIECE = 3 << 18
 
 
+@dataclass(frozen=True)
+class _Run:
+    """``count`` values start, start + step, ... (step 0: a constant) of ``dtype``: part of an array that is
+    made a piece at a time as it is written (the primaries' vertex cells, the NaN a neck field has on them)."""
+    start: float
+    step: float
+    count: int
+    dtype: type
+
+    def pieces(self, limit: int):
+        per = max(1, limit // np.dtype(self.dtype).itemsize)
+        for lo in range(0, self.count, per):
+            m = min(per, self.count - lo)
+            if self.step == 0:
+                block = np.full(m, self.start, self.dtype)
+            else:
+                block = (self.start + self.step * np.arange(lo, lo + m, dtype=self.dtype)).astype(self.dtype)
+            yield block.astype(np.dtype(self.dtype).newbyteorder("<"), copy=False).view(np.uint8)
+
+
+def _part_pieces(part, limit: int):
+    """The little-endian bytes of an array or _Run, in pieces of at most ``limit``."""
+    if isinstance(part, _Run):
+        yield from part.pieces(limit)
+        return
+    raw = np.ascontiguousarray(part, part.dtype.newbyteorder("<")).reshape(-1).view(np.uint8)
+    for lo in range(0, len(raw), limit):
+        yield raw[lo:lo + limit]
+
+
+def _as_parts(values) -> tuple[list, np.dtype, int]:
+    """(parts, dtype, components: 0 for a scalar array) of an array, or of a list of 1-D arrays and _Runs of one
+    dtype joined end to end."""
+    if isinstance(values, list):
+        dtypes = {np.dtype(p.dtype) for p in values}
+        if len(dtypes) != 1:
+            raise ValueError(f"the parts of an array have different types: {sorted(map(str, dtypes))}")
+        return values, dtypes.pop(), 0
+    values = np.asarray(values)
+    if values.dtype not in _VTK_TYPE:
+        values = values.astype(np.float64)
+    return [values], values.dtype, values.shape[1] if values.ndim == 2 else 0
+
+
 def vtu_chunks(points, cells: list[tuple[int, np.ndarray]], point_data: Mapping[str, np.ndarray] | None = None,
                cell_data: Mapping[str, np.ndarray] | None = None, field_data: str = ""):
     """The bytes of a VTK XML unstructured grid, piece by piece, in file order: arrays inline as base64 binary
-    with UInt64 headers. ``cells``: (VTK cell type, (m, k) point indices) blocks in file order; ``cell_data``
-    arrays run over every block's cells in that order. (Not raw appended data: meshio's reader of it
-    renumbers offsets in place and can mistake one array for another.) The file is written as the pieces come:
-    the whole document, as text and then as bytes besides its parts, was 0.7-1 KB a primary at 10^5, the peak
-    of a run's dumps (benchmarks/memory_stages.py)."""
+    with UInt64 headers. ``cells``: (VTK cell type, (m, k) point indices) blocks in file order, or (VERTEX,
+    m) for the vertex cells of points 0..m-1; ``cell_data`` arrays run over every block's cells in that order
+    (an array, or a list of arrays and _Runs joined end to end). (Not raw appended data: meshio's reader of it
+    renumbers offsets in place and can mistake one array for another.) The file is written as the pieces come,
+    and what the cells and the joined arrays repeat is made a piece at a time: the whole document, as text
+    and then as bytes besides its parts, was 0.7-1 KB a primary at 10^5, the peak of a run's dumps, and the
+    joined cell arrays 160 B a primary at 10^6 (benchmarks/memory_stages.py)."""
     points = np.asarray(points, np.float64).reshape(-1, 3)
-    blocks = [(int(kind), np.asarray(conn, np.int64).reshape(len(conn), -1)) for kind, conn in cells]
-    n_cells = sum(len(c) for _, c in blocks)
+    blocks = [(int(kind), conn if isinstance(conn, int) else np.asarray(conn, np.int64).reshape(len(conn), -1))
+              for kind, conn in cells]
+    n_cells = sum(c if isinstance(c, int) else len(c) for _, c in blocks)
 
     def array(name: str | None, values):
-        values = np.asarray(values)
-        if values.dtype not in _VTK_TYPE:
-            values = values.astype(np.float64)
-        raw = np.ascontiguousarray(values, values.dtype.newbyteorder("<")).reshape(-1).view(np.uint8)
+        parts, dtype, comps = _as_parts(values)
+        total = sum((p.count * np.dtype(p.dtype).itemsize) if isinstance(p, _Run) else p.nbytes for p in parts)
         # A scalar array has no NumberOfComponents: readers (meshio) would make it an (n, 1) column.
-        comps = f' NumberOfComponents="{values.shape[1]}"' if values.ndim == 2 else ""
+        components = f' NumberOfComponents="{comps}"' if comps else ""
         label = f' Name="{name}"' if name else ""
-        yield f'<DataArray type="{_VTK_TYPE[values.dtype]}"{label}{comps} format="binary">'.encode()
-        header = np.uint64(len(raw)).tobytes()
-        first = max(_BASE64_PIECE - len(header), -len(header) % 3)  # the header and these bytes: 3 k bytes
-        yield binascii.b2a_base64(header + raw[:first].tobytes(), newline=False)
-        for lo in range(first, len(raw), _BASE64_PIECE):
-            yield binascii.b2a_base64(raw[lo:lo + _BASE64_PIECE], newline=False)
+        yield f'<DataArray type="{_VTK_TYPE[dtype]}"{label}{components} format="binary">'.encode()
+        # The header and the parts' bytes as one base64 text: each piece encoded holds a multiple of 3 bytes,
+        # the rest is carried into the next.
+        carry = np.uint64(total).tobytes()
+        for part in parts:
+            for raw in _part_pieces(part, _BASE64_PIECE):
+                data = carry + raw.tobytes()
+                cut = len(data) - len(data) % 3
+                yield binascii.b2a_base64(data[:cut], newline=False)
+                carry = data[cut:]
+        if carry:
+            yield binascii.b2a_base64(carry, newline=False)
         yield b"</DataArray>\n"
+
+    def cell_parts(vertex, other):
+        return [vertex(c) if isinstance(c, int) else other(kind, c) for kind, c in blocks]
 
     yield ('<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="1.0" byte_order="LittleEndian" '
            'header_type="UInt64">\n<UnstructuredGrid>\n' + field_data
            + f'<Piece NumberOfPoints="{len(points)}" NumberOfCells="{n_cells}">\n<Points>\n').encode()
     yield from array(None, points)
     yield b"</Points>\n<Cells>\n"
-    yield from array("connectivity", np.concatenate([c.reshape(-1) for _, c in blocks] or [np.zeros(0, np.int64)]))
-    yield from array("offsets", np.cumsum(np.concatenate([np.full(len(c), c.shape[1], np.int64) for _, c in blocks]
-                                                         or [np.zeros(0, np.int64)])))
-    yield from array("types", np.concatenate([np.full(len(c), kind, np.uint8) for kind, c in blocks]
-                                             or [np.zeros(0, np.uint8)]))
+    yield from array("connectivity", cell_parts(lambda m: _Run(0, 1, m, np.int64), lambda kind, c: c.reshape(-1))
+                     or [np.zeros(0, np.int64)])
+    ends = 0
+    offsets = []
+    for kind, c in blocks:
+        m, width = (c, 1) if isinstance(c, int) else c.shape
+        offsets.append(_Run(ends + width, width, m, np.int64))
+        ends += m * width
+    yield from array("offsets", offsets or [np.zeros(0, np.int64)])
+    yield from array("types", cell_parts(lambda m: _Run(VERTEX, 0, m, np.uint8),
+                                         lambda kind, c: _Run(kind, 0, len(c), np.uint8)) or [np.zeros(0, np.uint8)])
     yield b"</Cells>\n"
     for tag, data in (("PointData", point_data), ("CellData", cell_data)):
         if data:
@@ -320,15 +380,15 @@ class FrameSeries:
 
         pairs = np.zeros((0, 2), dtype=np.int64) if necks is None else np.asarray(necks, dtype=np.int64).reshape(-1, 2)
         k = pairs.shape[0]
-        cells = [(VERTEX, np.arange(n, dtype=np.int64).reshape(-1, 1))] + ([(LINE, pairs)] if k else [])
+        cells = [(VERTEX, n)] + ([(LINE, pairs)] if k else [])
         # Cell arrays run over the primaries' vertex cells, then the necks' line cells; the value that cannot
         # apply (a neck strength on a primary, a particle id on a neck) is NaN for reals and -1 for the id.
-        cdata: dict[str, np.ndarray] = {"id": np.concatenate([id_arr, np.full(k, -1, dtype=np.int64)])}
+        cdata: dict[str, list] = {"id": [id_arr, _Run(-1, 0, k, np.int64)]}
         for name, values in (neck_data or {}).items():
             arr = np.asarray(values, dtype=np.float64).reshape(-1)
             if arr.size != k:
                 raise ValueError(f"neck data '{name}' has {arr.size} values for {k} necks")
-            cdata[name] = np.concatenate([np.full(n, np.nan), arr])
+            cdata[name] = [_Run(np.nan, 0, n, np.float64), arr]
         index = self._next_index()
         rel = f"frames/{PARTICLES}_{index:05d}.vtu"
         self._write_file(rel, vtu_chunks(x, cells, pdata, cdata, _field_data(step, time)))
