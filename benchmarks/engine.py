@@ -219,7 +219,29 @@ def at_scale(sizes) -> None:
               + (f" ({'met' if speedup >= 1.8 else 'not met'}: target >= 1.8x)" if n >= 1_000_000 else ""))
 
 
-SECTIONS = ("exact", "sizes", "approximations", "effects", "scale", "jit")
+def polydisperse(n: int) -> None:
+    print(f"\n# log-normal radii (sigma_g = 1.2): a tunable aggregate of {n} primaries, necked, with the deform "
+          "deck's physics (contact, necks, vdW cut at 42 nm); the list holds each pair within its own reach, "
+          "max(cutoff, r_i + r_j) + skin (2026-12-25: 4.83 -> 1.92 pairs a primary at 10^5)")
+    from sootdem_cli.scene.build import make_scene
+    from sootdem_cli.scene.necks import insert_necks
+    from sootdem_cli.scene.tunable import tunable_aggregate
+
+    t0 = time.perf_counter()
+    x, r, _ = tunable_aggregate(n, 1.78, 1.3, R, sigma_g=1.2, rng=np.random.default_rng(0))
+    tables = {"run": {"dt": 1e-14, "r_verlet": 42e-9}, "contact": {}, "neck": {}, "vdw": {"A": 1e-19, "h0": 1e-9}}
+    scene = make_scene(tables, x, r, necks=insert_necks(x, r, 1e-9).necks)
+    built = time.perf_counter() - t0
+    for threads in (1, 2):
+        rate, sim = throughput(scene, threads, seconds=4.0)
+        pairs = sim.state.pairs
+        print(f"  {threads} thread(s) allowed, {sim.threads} used: {rate / 1e6:7.2f} M particle-steps/s, "
+              f"{len(pairs.nbr) / n:4.2f} list pairs and {len(pairs.hist) / n:4.2f} history rows a primary, engine "
+              f"state {sim.state.memory_bytes() / n:4.0f} bytes/primary{team_share(sim)} (aggregate built in "
+              f"{built:.0f} s)", flush=True)
+
+
+SECTIONS = ("exact", "sizes", "approximations", "effects", "scale", "polydisperse", "jit")
 
 
 def main():
@@ -230,6 +252,7 @@ def main():
                     help=f"these sections only ({', '.join(SECTIONS)})")
     ap.add_argument("--rounds", type=int, default=2, help="alternated 1- and 2-thread rounds of the exact scene")
     ap.add_argument("--sizes", type=int, nargs="+", help="the scale section's sizes (the first is the base)")
+    ap.add_argument("--poly-n", type=int, default=20_000, help="primaries of the polydisperse section")
     args = ap.parse_args()
     import numba
 
@@ -247,6 +270,8 @@ def main():
     if "scale" in wanted:
         sizes = args.sizes or [1000, 10_000] + ([] if args.quick else [100_000] + ([] if args.no_million else [1_000_000]))
         at_scale(sizes)
+    if "polydisperse" in wanted:
+        polydisperse(args.poly_n)
     if "jit" in wanted and not args.quick:
         ct = compile_times()
         print(f"\n# JIT: cold start {ct['cold']:.1f} s, cached start {ct['cached']:.2f} s (target: cached < 2 s)")
