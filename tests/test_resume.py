@@ -260,8 +260,8 @@ def test_signal_then_resume_equals_uninterrupted_frame_by_frame(tmp_path, monkey
     _same_trajectory(whole, part)
 
 
-def test_sigkill_then_resume_from_the_periodic_checkpoint(tmp_path, signal_case):
-    deck_path, whole = signal_case
+def _killed_after_a_checkpoint(tmp_path, deck_path):
+    """A run of ``deck_path`` killed (SIGKILL) at step 1100, after its checkpoint at 600; returns its folder."""
     part = tmp_path / "part"
     script = tmp_path / "killed.py"
     script.write_text(textwrap.dedent(f"""
@@ -281,9 +281,29 @@ def test_sigkill_then_resume_from_the_periodic_checkpoint(tmp_path, signal_case)
     """))
     proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=600)
     assert proc.returncode == -signal.SIGKILL, proc.stderr
+    return part
+
+
+def test_sigkill_then_resume_from_the_periodic_checkpoint(tmp_path, signal_case):
+    deck_path, whole = signal_case
+    part = _killed_after_a_checkpoint(tmp_path, deck_path)
     with h5py.File(part / "checkpoint.h5", "r") as h5:
         assert int(h5["_step"][()]) == 600
     with h5py.File(part / "trajectory.h5", "r") as h5:  # frames past the checkpoint (if flushed) are dropped
         assert h5["particles/primaries/position/step"][-1] >= 600
     resume(part, quiet=True)
     _same_trajectory(whole, part)
+
+
+def test_a_checkpoint_of_another_engine_version_is_a_clear_error(tmp_path, signal_case):
+    """A checkpoint that lacks one of this engine's arrays (one written before Pairs.hslot existed) is
+    refused with the file, the array and the fix, not restored in part."""
+    from sootdem_cli.errors import DeckError
+
+    deck_path, _ = signal_case
+    part = _killed_after_a_checkpoint(tmp_path, deck_path)
+    with h5py.File(part / "checkpoint.h5", "a") as h5:
+        del h5["pairs.hslot"]
+    with pytest.raises(DeckError, match=r"another version of sootdem's engine \(it has no pairs\.hslot\)") as err:
+        resume(part, quiet=True)
+    assert "checkpoint.h5" in str(err.value) and "--overwrite" in str(err.value)

@@ -32,6 +32,7 @@ from sootdem_cli.analysis.morphology import (coordination_counts, coordination_n
                                              radius_of_gyration)
 from sootdem_cli.engine.energy import E_CONTACT, STORED_NAMES
 from sootdem_cli.engine.simulation import Simulation
+from sootdem_cli.engine.state import IncompleteState
 from sootdem_cli.errors import DeckError, RunError
 from sootdem_cli.io.aggregates import Aggregate, write_aggregate, write_neck_vtk
 from sootdem_cli.io.atomic import atomic_write_text
@@ -699,6 +700,9 @@ class ModeRun:
                             fix=f"resume with --set run.threads={extra['threads']} for a bit-identical result")
         try:
             sim.restore(arrays)
+        except IncompleteState as missing:
+            raise DeckError(f"the checkpoint was written by another version of sootdem's engine (it has no "
+                            f"{missing.args[0]})", file=path, fix=fix) from None
         except (KeyError, ValueError, IndexError) as err:
             raise DeckError(f"the checkpoint does not fit this run's scene ({err})", file=path, fix=fix) from None
         sim.wall_time = float(extra["wall_time"])
