@@ -121,7 +121,7 @@ def main() -> None:
     stages.wrap(h5md.TrajectoryWriter, "append_frame", "TrajectoryWriter.append_frame")
     stages.wrap(vtu.FrameSeries, "write", "FrameSeries.write")
     for owner in (driver, module):
-        for name in ("pairs_within_gap", "coordination_number", "coordination_counts", "radius_of_gyration",
+        for name in ("pairs_within_gap", "coordination_number", "pairs_per_primary", "radius_of_gyration",
                      "neck_fields", "clusters", "convexity_2d_all", "convexity_3d", "morphology", "insert_necks",
                      "remove_gaps"):
             if hasattr(owner, name) and callable(getattr(owner, name)):

@@ -183,7 +183,7 @@ def coordination_number(x, r, gap: float | None = None, pairs=None) -> float:
 
     The reference GUI's definition (overlaps count). ``gap`` defaults to mean(r) / 10, the GUI's
     threshold. A straight chain of N touching spheres gives 2 (N - 1) / N. ``pairs``: those pairs, found
-    already by pairs_within_gap at this gap (a dump that also writes coordination_counts searches once).
+    already by pairs_within_gap at this gap (a dump that also writes their pairs_per_primary searches once).
     """
     x = _positions(x)
     if pairs is None:
@@ -192,11 +192,11 @@ def coordination_number(x, r, gap: float | None = None, pairs=None) -> float:
     return 2.0 * len(pairs) / x.shape[0]
 
 
-def coordination_counts(pairs, n: int) -> np.ndarray:
-    """Per primary, how many of ``pairs`` (pairs_within_gap's) it is in: the neighbours within the gap of its
-    surface (the VTU `coordination` field, whose mean is coordination_number at the same gap)."""
-    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
-    return np.bincount(pairs.ravel(), minlength=n) if len(pairs) else np.zeros(n, np.int64)
+def pairs_per_primary(pairs, n: int) -> np.ndarray:
+    """Per primary of n, how many of the (K, 2) ``pairs`` it is in: of pairs_within_gap's, the neighbours within
+    the gap of its surface (the VTU `coordination` field, whose mean is coordination_number at the same gap);
+    of the necks, its neck count."""
+    return np.bincount(np.asarray(pairs, np.int64).reshape(-1), minlength=n)
 
 
 def clusters(x, r, gap: float | None = None, bonds=None) -> tuple[np.ndarray, np.ndarray]:

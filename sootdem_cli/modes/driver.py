@@ -28,7 +28,7 @@ import numpy as np
 
 from sootdem_cli import __version__
 from sootdem_cli.deck.derived import coordination_gap, n_steps
-from sootdem_cli.analysis.morphology import (coordination_counts, coordination_number, neck_fraction, pairs_within_gap,
+from sootdem_cli.analysis.morphology import (coordination_number, neck_fraction, pairs_per_primary, pairs_within_gap,
                                              radius_of_gyration)
 from sootdem_cli.engine.energy import E_CONTACT, STORED_NAMES
 from sootdem_cli.engine.simulation import Simulation
@@ -569,8 +569,8 @@ class ModeRun:
         ids = np.arange(sim.n)
         vtu_due = self.frames is not None and (self.n_frames % self.vtu_every == 0 or sim.step >= self.n_steps)
         if vtu_due:
-            counts = np.bincount(necks.ravel(), minlength=sim.n) if len(necks) else np.zeros(sim.n, np.int64)
-            coordination = coordination_counts(touching, sim.n)
+            counts = pairs_per_primary(necks, sim.n)
+            coordination = pairs_per_primary(touching, sim.n)
         del touching
         # What the analysis freed, and then what the trajectory's writer freed, goes back before the next
         # stage takes its own: at 10^6 primaries each holds 100-200 MiB at its peak, and glibc would keep

@@ -8,7 +8,7 @@ import time
 import numpy as np
 
 from sootdem_cli import __version__
-from sootdem_cli.analysis.morphology import (coordination_counts, coordination_number, neck_fraction, pairs_within_gap,
+from sootdem_cli.analysis.morphology import (coordination_number, neck_fraction, pairs_per_primary, pairs_within_gap,
                                              radius_of_gyration)
 from sootdem_cli.deck.derived import coordination_gap
 from sootdem_cli.io.aggregates import Aggregate, write_aggregate, write_neck_vtk
@@ -59,8 +59,8 @@ def write_prepared(deck, outdir, agg: Aggregate, results: dict, started: float, 
     if deck.get("output", "vtu", True):
         with FrameSeries(outdir) as frames:
             # The point arrays of a time-stepping run's frames (docs/outputs.md), so one ParaView recipe fits all.
-            counts = np.bincount(necks.ravel(), minlength=agg.n) if len(necks) else np.zeros(agg.n, np.int64)
-            coordination = coordination_counts(touching, agg.n)
+            counts = pairs_per_primary(necks, agg.n)
+            coordination = pairs_per_primary(touching, agg.n)
             fixed = agg.fixed if agg.fixed is not None else np.zeros(agg.n, bool)
             frames.write(0, 0.0, agg.positions, agg.radii, velocities, spins, ids=np.arange(agg.n),
                          point_data={"neck_count": counts.astype(np.float64),
