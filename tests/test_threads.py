@@ -107,6 +107,20 @@ def test_region_stops_where_the_serial_loop_stops_when_the_force_record_is_full(
     assert_same_physics(serial, team, scene.x)
 
 
+def test_region_stops_at_a_full_force_record_within_one_long_piece():
+    """One piece on the region that runs past the record's room: it stops at the same step as the serial loop
+    and writes no row past the end (numba hoisted the region's read of the row count out of its loop, and
+    such a piece wrote rows past the buffer)."""
+    scene = afm_scene(record_capacity=40)
+    serial, team = Simulation(scene, threads=1), Simulation(scene, threads=2)
+    done_serial = serial._advance_on(600, False)
+    done_team = team._advance_on(600, True)
+    assert done_team == done_serial < 600
+    assert int(team.state.bodies.record_n[0]) == int(serial.state.bodies.record_n[0]) == 40
+    assert team.state.scratch.status[0] == p.ST_RECORD_FULL
+    assert_same_physics(serial, team, scene.x)
+
+
 def test_region_follows_the_serial_loop_with_the_coating_anchor_load_and_walls():
     scene = restructure_scene()
     serial, _ = run(scene, 1, 3000, 1000)

@@ -25,7 +25,7 @@ from sootdem_cli.engine.forces import forces_chunked, forces_serial, pair_phase,
 from sootdem_cli.engine.kernels.pair import log_cosh
 from sootdem_cli.engine.neighbors import align_neck_chunks, build
 from sootdem_cli.engine.records import Pairs
-from sootdem_cli.engine.sync import SYNC_VERDICT, VERDICT_ALONE, barrier, join_team, reset_sync
+from sootdem_cli.engine.sync import SYNC_VERDICT, VERDICT_ALONE, atomic_load, barrier, join_team, reset_sync
 
 # A primary pressed into a rigid body (substrate, tip) by more than this fraction of its radius stops the run.
 MAX_BODY_OVERLAP = 0.5
@@ -511,8 +511,11 @@ def team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, par
                                                     row_start, nbr, hist, hslot, pstate, neck_ij, neck_hist, neck_alive,
                                                     neck_strength, neck_break_step, neck_break_mode, P, flags, acc[c],
                                                     p.A_FRACTURE)
-                # Thread 0 writes the count in this step's tail, after the barrier below.
-                records_before = record_n[0]
+                # Thread 0 writes the count in this step's tail, after the barrier below. Read through a call:
+                # numba's parfor pass hoists a plain record_n[0] out of the region's loop (the array is written
+                # only inside record_tip, which it does not look into), and the region then wrote rows past
+                # the record's end on any piece longer than the record had room for.
+                records_before = atomic_load(record_n, 0)
                 barrier(sync, n_threads)
                 bad = -1
                 code = p.ST_OK

@@ -65,23 +65,60 @@ def _cell_of(x, i, lo0, lo1, lo2, cell):
     return (int((x[i, 0] - lo0) / cell), int((x[i, 1] - lo1) / cell), int((x[i, 2] - lo2) / cell))
 
 
+@njit(**KERNEL)
+def _occupied_cells(sorted_keys):
+    """The distinct keys of the occupied cells, ascending, and where each cell's particles start in the sorted
+    order (one entry more: the end)."""
+    n = sorted_keys.shape[0]
+    m = 1
+    for q in range(1, n):
+        if sorted_keys[q] != sorted_keys[q - 1]:
+            m += 1
+    cell_keys = np.empty(m, np.int64)
+    cell_start = np.empty(m + 1, np.int64)
+    cell_keys[0] = sorted_keys[0]
+    cell_start[0] = 0
+    u = 0
+    for q in range(1, n):
+        if sorted_keys[q] != sorted_keys[q - 1]:
+            u += 1
+            cell_keys[u] = sorted_keys[q]
+            cell_start[u] = q
+    cell_start[m] = n
+    return cell_keys, cell_start
+
+
 @njit(**KERNEL, parallel=True)
-def _scan(x, radius, soft_cut, skin, lo0, lo1, lo2, cell, nx, ny, nz, sorted_keys, order, row_start, nbr, fill):
+def _scan(x, radius, soft_cut, skin, nx, ny, nz, cell_keys, cell_start, order, row_start, nbr, fill):
     """Count (fill=False) or store (fill=True) the neighbours j > i of every i closer than their reach,
-    max(soft_cut, r_i + r_j) + skin (no cell holds a partner beyond the cell size); race-free per row."""
+    max(soft_cut, r_i + r_j) + skin (no cell holds a partner beyond the cell size).
+
+    A cell at a time: the three neighbouring cells along z of each of the nine columns around it have
+    consecutive keys, so they are one run of the sorted particles, found by two binary searches over the
+    occupied cells and shared by every particle of the cell. (A search for each of the 27 cells and each particle
+    took 2.6 s a pass at 10^6 primaries, 2026-12-25.) Race-free: a particle's row is written only by the thread
+    that holds its cell."""
     n = x.shape[0]
     counts = np.zeros(n, np.int64)
-    for i in prange(n):
-        ci, cj, ck = _cell_of(x, i, lo0, lo1, lo2, cell)
-        c = 0
-        ri = radius[i]
-        base = row_start[i] if fill else 0
+    for u in prange(cell_keys.shape[0]):
+        key = cell_keys[u]
+        ck = key % nz
+        cj = (key // nz) % ny
+        ci = key // (nz * ny)
+        first = cell_start[u]
+        last = cell_start[u + 1]
+        z_lo = max(ck - 1, 0)
+        z_hi = min(ck + 1, nz - 1)
         for a in range(max(ci - 1, 0), min(ci + 2, nx)):
             for b in range(max(cj - 1, 0), min(cj + 2, ny)):
-                for e in range(max(ck - 1, 0), min(ck + 2, nz)):
-                    key = (a * ny + b) * nz + e
-                    lo = np.searchsorted(sorted_keys, key, side="left")
-                    hi = np.searchsorted(sorted_keys, key, side="right")
+                column = (a * ny + b) * nz
+                lo = cell_start[np.searchsorted(cell_keys, column + z_lo, side="left")]
+                hi = cell_start[np.searchsorted(cell_keys, column + z_hi, side="right")]
+                for qi in range(first, last):
+                    i = order[qi]
+                    ri = radius[i]
+                    c = counts[i]
+                    base = row_start[i] if fill else 0
                     for q in range(lo, hi):
                         j = order[q]
                         if j <= i:
@@ -94,17 +131,19 @@ def _scan(x, radius, soft_cut, skin, lo0, lo1, lo2, cell, nx, ny, nz, sorted_key
                             if fill:
                                 nbr[base + c] = j
                             c += 1
-        counts[i] = c
+                    counts[i] = c
         if fill:
-            # Insertion sort: rows are short, and sorted rows make slot lookups a binary search.
-            s0 = base
-            for u in range(s0 + 1, s0 + c):
-                val = nbr[u]
-                k = u - 1
-                while k >= s0 and nbr[k] > val:
-                    nbr[k + 1] = nbr[k]
-                    k -= 1
-                nbr[k + 1] = val
+            for qi in range(first, last):
+                i = order[qi]
+                # Insertion sort: rows are short, and sorted rows make slot lookups a binary search.
+                s0 = row_start[i]
+                for t in range(s0 + 1, s0 + counts[i]):
+                    val = nbr[t]
+                    k = t - 1
+                    while k >= s0 and nbr[k] > val:
+                        nbr[k + 1] = nbr[k]
+                        k -= 1
+                    nbr[k + 1] = val
     return counts
 
 
@@ -219,16 +258,15 @@ def build(x, radius, radius_list, soft_cut, skin, near_gap, split_gap, old_start
         ci, cj, ck = _cell_of(x, i, lo0, lo1, lo2, cell)
         keys[i] = (ci * ny + cj) * nz + ck
     order = np.argsort(keys)
-    sorted_keys = keys[order]
+    cell_keys, cell_start = _occupied_cells(keys[order])
     row_start = np.zeros(n + 1, np.int64)
     dummy = np.zeros(0, np.int64)
-    counts = _scan(x, radius, soft_cut, skin, lo0, lo1, lo2, cell, nx, ny, nz, sorted_keys, order, row_start, dummy,
-                   False)
+    counts = _scan(x, radius, soft_cut, skin, nx, ny, nz, cell_keys, cell_start, order, row_start, dummy, False)
     for i in range(n):
         row_start[i + 1] = row_start[i] + counts[i]
     n_pairs = row_start[n]
     nbr = np.empty(n_pairs, np.int64)
-    _scan(x, radius, soft_cut, skin, lo0, lo1, lo2, cell, nx, ny, nz, sorted_keys, order, row_start, nbr, True)
+    _scan(x, radius, soft_cut, skin, nx, ny, nz, cell_keys, cell_start, order, row_start, nbr, True)
     state = np.zeros(n_pairs, np.uint8)
     carried = old_start.shape[0] == n + 1
     old_of = np.full(n_pairs if carried else 0, -1, np.int64)

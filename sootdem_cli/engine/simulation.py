@@ -80,8 +80,13 @@ class ExecutorChoice:
     bits (tests/test_threads.py), so the choice changes only the speed, and a busy machine can change it: with
     another process on one of 2 cores, the team's spin barriers wait for a descheduled thread and the
     150-primary restructuring scene ran at 0.26x one thread (2026-12-18). The executor that was faster on the
-    last pieces runs the next piece (PIECE_S seconds of steps); every PROBE_EVERY pieces the other gets a short
-    one (PROBE_S), so that cores that become busy or free again are noticed within seconds."""
+    last pieces runs the next piece (PIECE_S seconds of steps, at least one step); the other gets a short probe
+    (PROBE_S, at least one step) once the faster one has run PROBE_EVERY pieces' worth of time for every PROBE_S
+    the probe takes, so that cores that become busy or free again are noticed within seconds and probing costs
+    at most PROBE_S / (PROBE_EVERY * PIECE_S) of the time whatever a step takes. (Counted in pieces, the probes
+    of a 10^6-primary scene, one step of 0.3 s each, ran 1 step in 8 on one thread.) The first pieces grow from
+    one step eightfold until one lasts PROBE_S or reaches FIRST_PIECE_STEPS: a rate is taken only from a piece
+    that long, and a large scene's first piece is one step, not FIRST_PIECE_STEPS of them on the team."""
 
     PIECE_S = 0.2
     PROBE_S = 0.02
@@ -91,25 +96,34 @@ class ExecutorChoice:
     def __init__(self):
         self.rate: dict[bool, float | None] = {True: None, False: None}  # steps per second, by "team"
         self.steps: dict[bool, int] = {True: 0, False: 0}
-        self._pieces = 0
+        self._since_probe = 0.0  # seconds the faster executor ran since the last probe
+        self._probing = False
+        self._first_steps = 1     # the next piece while no rate is known
 
     def next_piece(self, remaining: int) -> tuple[bool, int]:
         """(run on the team?, how many steps) for the next piece of ``remaining`` steps."""
-        self._pieces += 1
         team_rate, alone_rate = self.rate[True], self.rate[False]
         if team_rate is None or alone_rate is None:
             team, probe = team_rate is None, team_rate is not None
         else:
-            probe = self._pieces % self.PROBE_EVERY == 0
-            team = (team_rate >= alone_rate) != probe
+            faster = team_rate >= alone_rate
+            probe_s = max(self.PROBE_S, 1.0 / self.rate[not faster])
+            probe = self._since_probe >= self.PROBE_EVERY * self.PIECE_S * probe_s / self.PROBE_S
+            team = faster != probe
+        self._probing = probe
         rate = self.rate[team] or self.rate[not team]
-        steps = self.FIRST_PIECE_STEPS if rate is None else int(rate * (self.PROBE_S if probe else self.PIECE_S))
+        steps = self._first_steps if rate is None else int(rate * (self.PROBE_S if probe else self.PIECE_S))
         return team, max(1, min(remaining, steps))
 
     def measured(self, team: bool, steps: int, seconds: float) -> None:
+        """What the piece that next_piece gave out did."""
         self.steps[team] += steps
-        if steps > 0 and seconds > 0.0:
+        if self.rate[True] is None and self.rate[False] is None and seconds < self.PROBE_S \
+                and steps < self.FIRST_PIECE_STEPS:
+            self._first_steps = min(8 * max(steps, 1), self.FIRST_PIECE_STEPS)
+        elif steps > 0 and seconds > 0.0:
             self.rate[team] = steps / seconds
+        self._since_probe = 0.0 if self._probing else self._since_probe + seconds
 
 
 class Simulation:
@@ -260,7 +274,7 @@ class Simulation:
                 n = min(n_steps - done, to_check)
                 ran = self._advance(n)
                 done += ran
-                if ran < n:
+                if ran < n or self.state.scratch.status[0] == p.ST_RECORD_FULL:
                     break
         self.wall_time += time.perf_counter() - t0
         return done
@@ -282,7 +296,8 @@ class Simulation:
             got = self._advance_on(piece, team)
             self.executors.measured(team, got, time.perf_counter() - t0)
             done += got
-            if got < piece:
+            # (A full force record can stop a piece at its last step.)
+            if got < piece or self.state.scratch.status[0] == p.ST_RECORD_FULL:
                 break
         return done
 
