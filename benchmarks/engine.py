@@ -149,8 +149,8 @@ def exact_restructuring(rounds: int) -> None:
                   f"{rate / TARGET:.2f} of the target", flush=True)
     ratios = [two / one for one, two in zip(exact[1], exact[2])]
     best = max(exact[2]) / max(exact[1])
-    print(f"  2 threads / 1 thread, back to back: {', '.join(f'{r:.2f}x' for r in ratios)}; best against best "
-          f"{best:.2f}x (target >= 1.6x: {'met' if best >= 1.6 else 'missed'}; load average {os.getloadavg()[0]:.2f})")
+    print(f"  2 threads / 1 thread, back to back: {', '.join(f'{r:.3f}x' for r in ratios)}; best against best "
+          f"{best:.3f}x (target >= 1.6x: {'met' if best >= 1.6 else 'missed'}; load average {os.getloadavg()[0]:.2f})")
 
 
 def threads_by_size() -> None:
@@ -212,10 +212,10 @@ def at_scale(sizes) -> None:
         limit = 1.2 if n >= 1_000_000 else 1.5
         for threads in (1, 2):
             ratio = rates[(base, threads)] / rates[(n, threads)]
-            print(f"  per-primary time at {n} / at {base} ({threads} thread(s) allowed): {ratio:.2f} "
+            print(f"  per-primary time at {n} / at {base} ({threads} thread(s) allowed): {ratio:.3f} "
                   f"({'within' if ratio <= limit else 'beyond'} the {limit}x target)")
         speedup = rates[(n, 2)] / rates[(n, 1)]
-        print(f"  2 threads / 1 thread at {n}: {speedup:.2f}"
+        print(f"  2 threads / 1 thread at {n}: {speedup:.3f}"
               + (f" ({'met' if speedup >= 1.8 else 'not met'}: target >= 1.8x)" if n >= 1_000_000 else ""))
 
 

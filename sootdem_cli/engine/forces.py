@@ -387,20 +387,20 @@ def forces_serial(particles, pairs, necks, bodies, params, scratch, vp, wp, t, d
 # loads and stores (0.97 us against 1.72 us a step for the clearing and the sums of the 150-primary
 # restructuring scene on two chunks, one thread, 2026-12-18).
 @njit(**KERNEL, inline="always")
-def clear_rows(buf, c, first):
-    """Rows first.. of chunk c's force buffer set to zero."""
-    for i in range(first, buf.shape[1]):
+def clear_rows(buf, first):
+    """Rows first.. of a force buffer set to zero."""
+    for i in range(first, buf.shape[0]):
         for d in range(3):
-            buf[c, i, d] = 0.0
+            buf[i, d] = 0.0
 
 
 @njit(**KERNEL, inline="always")
 def sum_rows(out, buf, lo, hi, n_chunks):
-    """out[lo:hi] = the buffers of chunks 0..n_chunks-1 summed in chunk order, from 0.0 (the same sums, bit for
-    bit, as one running sum per entry)."""
+    """out[lo:hi], which holds chunk 0's part (pair_phase), plus the buffers of chunks 1..n_chunks-1 in chunk
+    order, from 0.0 (the same sums, bit for bit, as one running sum per entry)."""
     for i in range(lo, hi):
         for d in range(3):
-            out[i, d] = 0.0 + buf[0, i, d]
+            out[i, d] = 0.0 + out[i, d]
     for b in range(1, n_chunks):
         for i in range(lo, hi):
             for d in range(3):
@@ -409,23 +409,32 @@ def sum_rows(out, buf, lo, hi, n_chunks):
 
 @njit(**KERNEL, inline="always")
 def pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, hslot, pstate, chunk_rows, neck_ij, neck_hist,
-               neck_alive, neck_chunks, aligned, P, IP, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt):
+               neck_alive, neck_chunks, aligned, P, IP, dt, soft_weight, f, fs, tq, fbuf, tqbuf, fsbuf, acc, cnt):
     """The first phase of a threaded evaluation: chunk c's pairs and necks into its own force buffers (no
-    two chunks write one buffer), its accumulators and counters reset first. With the necks ``aligned`` to
-    the rows (neighbors.align_neck_chunks) a chunk writes no row before its first one, and clears only the
-    rows from there (the others are never read: primary_phase)."""
+    two chunks write one buffer), its accumulators and counters reset first. Chunk 0's buffers are the
+    primaries' f, fs and tq themselves, which primary_phase adds the other chunks' to: at 10^6 primaries a
+    buffer of 72 B a primary less is cleared and read every step (the other threads read f, fs and tq only
+    in the kicks, outside this phase). With the necks ``aligned`` to the rows (neighbors.align_neck_chunks)
+    a chunk writes no row before its first one, and clears only the rows from there (the others are never
+    read: primary_phase)."""
     flags = IP[p.FLAGS]
-    fb = fbuf[c]
-    tb = tqbuf[c]
+    if c == 0:
+        fb = f
+        sb = fs
+        tb = tq
+    else:
+        fb = fbuf[c]
+        sb = fsbuf[c]
+        tb = tqbuf[c]
     first = chunk_rows[c] if aligned else 0
-    clear_rows(fbuf, c, first)
-    clear_rows(tqbuf, c, first)
+    clear_rows(fb, first)
+    clear_rows(tb, first)
     if soft_weight != 0.0:
-        clear_rows(fsbuf, c, first)
+        clear_rows(sb, first)
     acc[c][:] = 0.0
     cnt[c][:] = 0
     pair_rows(chunk_rows[c], chunk_rows[c + 1], x, v, w, vp, wp, radius, row_start, nbr, hist, hslot, pstate, P, flags,
-              dt, soft_weight, fb, fsbuf[c], tb, acc[c], cnt[c])
+              dt, soft_weight, fb, sb, tb, acc[c], cnt[c])
     if (flags & p.EFF_NECK) != 0:
         neck_range(neck_chunks[c], neck_chunks[c + 1], x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P,
                    flags, dt, fb, tb, acc[c], cnt[c])
@@ -437,8 +446,9 @@ def pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, hslot, pstate, 
 @njit(**KERNEL, inline="always")
 def primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, chunk_rows, aligned, bodies, params, t, dt, soft_weight, fbuf,
                   tqbuf, fsbuf, acc, cnt):
-    """The second phase, once every chunk's first phase is done: the buffers summed into the forces of chunk
-    c's primaries, and the effects that act on each primary alone, in the serial path's order. A chunk's
+    """The second phase, once every chunk's first phase is done: the other chunks' buffers added to chunk 0's
+    part of the forces on chunk c's primaries, and the effects that act on each primary alone, in the serial
+    path's order. A chunk's
     primaries are the rows of its pairs (Pairs.chunk_rows), so its pair forces and its integration touch the
     same primaries: fewer cache lines cross from one core to the other (the 150-primary restructuring scene
     ran 1.53x one thread this way, 1.26x with ranges of equal primary counts; cycle counts, 2026-12-18).
@@ -477,8 +487,8 @@ def forces_chunked(particles, pairs, necks, bodies, params, scratch, vp, wp, t, 
     aligned = scratch.aligned[0] != 0
     for c in range(fbuf.shape[0]):
         pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, hslot, pstate, chunk_rows, necks.ij, necks.hist,
-                   necks.alive, necks.chunks, aligned, params.P, params.IP, dt, soft_weight, fbuf, tqbuf, fsbuf, acc,
-                   cnt)
+                   necks.alive, necks.chunks, aligned, params.P, params.IP, dt, soft_weight, f, fs, tq, fbuf, tqbuf,
+                   fsbuf, acc, cnt)
     for c in range(fbuf.shape[0]):
         primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, chunk_rows, aligned, bodies, params, t, dt, soft_weight,
                       fbuf, tqbuf, fsbuf, acc, cnt)

@@ -494,7 +494,8 @@ def team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, par
                         break
                 drift = True
                 pair_phase(c, x, v, w, vp, wp, radius, row_start, nbr, hist, hslot, pstate, chunk_rows, neck_ij, neck_hist,
-                           neck_alive, neck_chunks, aligned, P, IP, dt, soft_weight, fbuf, tqbuf, fsbuf, acc, cnt)
+                           neck_alive, neck_chunks, aligned, P, IP, dt, soft_weight, f, fs, tq, fbuf, tqbuf, fsbuf, acc,
+                           cnt)
                 barrier(sync, n_threads)
                 primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, chunk_rows, aligned, bodies, params, t_new, dt,
                               soft_weight, fbuf, tqbuf, fsbuf, acc, cnt)
@@ -547,8 +548,8 @@ def team_steps(n_steps, step0, drift_first, particles, pairs, necks, bodies, par
                     # keeps the accumulators until thread 0 has booked them.
                     barrier(sync, n_threads)
                     pair_phase(c, x, v, w, v, w, radius, row_start, nbr, hist, hslot, pstate, chunk_rows, neck_ij,
-                               neck_hist, neck_alive, neck_chunks, aligned, P, IP, 0.0, soft_weight, fbuf, tqbuf, fsbuf,
-                               acc, cnt)
+                               neck_hist, neck_alive, neck_chunks, aligned, P, IP, 0.0, soft_weight, f, fs, tq, fbuf,
+                               tqbuf, fsbuf, acc, cnt)
                     barrier(sync, n_threads)
                     primary_phase(c, x, v, w, v, w, radius, f, fs, tq, chunk_rows, aligned, bodies, params, t_new, 0.0,
                                   soft_weight, fbuf, tqbuf, fsbuf, acc, cnt)

@@ -118,8 +118,10 @@ def relabel(state, order: np.ndarray) -> np.ndarray:
 
     sc = state.scratch
     if sc.fbuf.shape[1] == n:
-        state.scratch = sc._replace(**{name: np.ascontiguousarray(getattr(sc, name)[:, order])
-                                       for name in ("fbuf", "tqbuf", "fsbuf")})
+        # The force buffers carry nothing from one evaluation to the next (each clears the rows it sums), so they
+        # are new zeros rather than permuted: a permuted copy would make chunk 0's buffer resident, which the
+        # forces never touch (forces.pair_phase writes chunk 0's part into f, fs and tq).
+        state.scratch = sc._replace(**{name: np.zeros_like(getattr(sc, name)) for name in ("fbuf", "tqbuf", "fsbuf")})
     return neck_swap
 
 
