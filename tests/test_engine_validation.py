@@ -544,3 +544,48 @@ def test_parallel_path_matches_the_serial_one():
     assert np.abs(serial.state.particles.v - parallel.state.particles.v).max() < 1e-9 * np.abs(serial.state.particles.v).max()
     e1, e2 = serial.energies(), parallel.energies()
     assert e2["total"] == pytest.approx(e1["total"], rel=1e-9)
+
+
+def _listed_pairs(x, radius, soft_cut, skin):
+    from sootdem_cli.engine import neighbors
+
+    n = len(x)
+    empty_i, empty_f = np.zeros(0, np.int64), np.zeros((0, 3, 3))
+    row_start, nbr, *_ = neighbors.build(
+        x, radius, neighbors.list_radius(soft_cut, radius.max(), skin), soft_cut, skin, skin, -1.0,
+        np.zeros(1, np.int64), empty_i, empty_f, np.zeros(0, np.int32), np.zeros(0, np.uint8),
+        np.zeros((0, 2), np.int64), np.zeros(0, np.uint8), 1)
+    rows = np.split(nbr, row_start[1:-1])
+    assert all((np.diff(row) > 0).all() for row in rows)  # sorted rows: slots are found by binary search
+    return {(i, int(j)) for i, row in enumerate(rows) for j in row}
+
+
+@pytest.mark.parametrize("shape", ["line x", "line y", "line z", "two far clusters", "cell boundaries",
+                                   "duplicates", "one primary"])
+def test_the_cell_scan_lists_every_pair_within_reach_in_awkward_geometries(shape):
+    """The scan walks the occupied cells and takes the three cells along z of each neighbouring column as one
+    run of keys: columns at the grid's edges, grids one cell thick, far apart clusters with many empty cells,
+    points on cell faces and coincident points all give cKDTree's pairs."""
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(3)
+    soft_cut, skin = 40e-9, 4e-9
+    reach = soft_cut + skin
+    if shape.startswith("line"):
+        x = np.zeros((60, 3))
+        x[:, "xyz".index(shape[-1])] = np.cumsum(rng.uniform(0.3, 1.2, 60)) * reach
+    elif shape == "two far clusters":
+        x = np.concatenate([rng.uniform(0, 3 * reach, (80, 3)), rng.uniform(0, 3 * reach, (80, 3)) + 1e-4])
+    elif shape == "cell boundaries":
+        x = rng.integers(0, 5, (150, 3)) * reach + rng.choice([0.0, 1e-12, -1e-12], (150, 3))
+    elif shape == "duplicates":
+        x = np.repeat(rng.uniform(0, 4 * reach, (30, 3)), 3, axis=0)
+    else:
+        x = np.zeros((1, 3))
+    radius = np.full(len(x), 14e-9)
+    expected = {tuple(map(int, q)) for q in cKDTree(x).query_pairs(reach * (1 - 1e-12), output_type="ndarray")}
+    listed = _listed_pairs(x, radius, soft_cut, skin)
+    # Pairs at exactly the reach may fall either way by round-off; none other may differ.
+    d = {q: np.linalg.norm(x[q[0]] - x[q[1]]) for q in listed ^ expected}
+    assert all(abs(dist - reach) < 1e-9 * reach for dist in d.values()), d
+    assert len(expected) > 0 or shape == "one primary"
