@@ -106,4 +106,9 @@ class EngineState:
         self.scratch.aligned[0] = neighbors.align_neck_chunks(self.necks.ij, self.pairs.chunk_rows, self.necks.chunks)
 
     def memory_bytes(self) -> int:
-        return sum(array.nbytes for name in (*PERSISTENT, "scratch") for array in getattr(self, name))
+        """Bytes of the state's arrays, less chunk 0's force buffers: chunk 0 writes its forces into the primaries'
+        own arrays (forces.pair_phase), so those buffers are never touched and their pages never mapped (at 10^6
+        primaries on 2 threads, 72 B a primary)."""
+        sc = self.scratch
+        untouched = sc.fbuf[0].nbytes + sc.tqbuf[0].nbytes + sc.fsbuf[0].nbytes if sc.fbuf.shape[0] else 0
+        return sum(array.nbytes for name in (*PERSISTENT, "scratch") for array in getattr(self, name)) - untouched
