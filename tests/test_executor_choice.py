@@ -49,8 +49,9 @@ def test_a_change_of_speed_is_noticed_within_seconds():
     assert spent[False] > 25.0
 
 
-@pytest.mark.parametrize("step, first_pieces", [(1e-5, [1, 8, 64, 200]), (0.3, [1])])
+@pytest.mark.parametrize("step, first_pieces", [(1e-5, [1, 1, 8, 64, 200]), (0.3, [1, 1])])
 def test_first_pieces_grow_until_one_is_long_enough_to_time(step, first_pieces):
+    """The first piece of each executor is one untimed step (it pays the one-time costs), then the pieces grow."""
     choice = ExecutorChoice()
     pieces = []
     while choice.rate[True] is None:
@@ -59,5 +60,38 @@ def test_first_pieces_grow_until_one_is_long_enough_to_time(step, first_pieces):
         pieces.append(steps)
         choice.measured(team, steps, steps * step)
     assert pieces == first_pieces
-    team, steps = choice.next_piece(10**9)
-    assert not team and abs(steps - max(1.0, ExecutorChoice.PROBE_S / step)) <= 1
+    for warm_up in (True, False):
+        team, steps = choice.next_piece(10**9)
+        assert not team and steps == (1 if warm_up else pytest.approx(max(1.0, ExecutorChoice.PROBE_S / step), abs=1))
+        choice.measured(team, steps, steps * step)
+
+
+def test_the_one_time_cost_of_a_first_piece_does_not_decide():
+    """The team's first step takes 0.1 s (threads started, code loaded), then 1e-5 s against 1.6e-5 s alone:
+    the team runs almost all of the first two seconds (timed, that first step had kept it idle for 8 s)."""
+    choice = ExecutorChoice()
+    calls = {True: 0, False: 0}
+
+    def step_s(team, _):
+        calls[team] += 1
+        return 0.1 if calls[team] == 1 else (1e-5 if team else 1.6e-5)
+
+    spent = drive(choice, step_s, 2.0)
+    assert spent[True] - 0.1 > 0.9 * (spent[True] + spent[False] - 0.2)
+
+
+def test_one_slow_piece_does_not_hand_the_run_to_the_slower_executor():
+    """One piece of the faster executor hit by a hiccup of the machine (4x slower) leaves it the faster one;
+    two in a row hand the run over."""
+    choice = ExecutorChoice()
+    normal = {True: 1e-5, False: 1.6e-5}
+    drive(choice, lambda team, _: normal[team], 10.0)
+    for slow_pieces, team_stays in ((1, True), (2, False)):
+        hit = 0
+        while hit < slow_pieces:
+            team, steps = choice.next_piece(10**12)
+            slow = team and choice.rate[True] >= choice.rate[False]  # a piece, not a probe, of the team
+            choice.measured(team, steps, steps * normal[team] * (4.0 if slow else 1.0))
+            hit += slow
+        assert (choice.rate[True] > choice.rate[False]) is team_stays
+        drive(choice, lambda team, _: normal[team], 10.0)

@@ -84,18 +84,31 @@ class ExecutorChoice:
     (PROBE_S, at least one step) once the faster one has run PROBE_EVERY pieces' worth of time for every PROBE_S
     the probe takes, so that cores that become busy or free again are noticed within seconds and probing costs
     at most PROBE_S / (PROBE_EVERY * PIECE_S) of the time whatever a step takes. (Counted in pieces, the probes
-    of a 10^6-primary scene, one step of 0.3 s each, ran 1 step in 8 on one thread.) The first pieces grow from
-    one step eightfold until one lasts PROBE_S or reaches FIRST_PIECE_STEPS: a rate is taken only from a piece
-    that long, and a large scene's first piece is one step, not FIRST_PIECE_STEPS of them on the team."""
+    of a 10^6-primary scene, one step of 0.3 s each, ran 1 step in 8 on one thread.)
+
+    - An executor's first piece is one step and is not timed: it pays the one-time costs (the machine code
+      loaded from numba's cache, the region's threads started). Timed, the team's first step of the
+      150-primary scene took 86-96 ms, 10 steps a second against 27,000 alone, and the choice then kept the
+      team idle for the next 7 s (2026-12-25).
+    - The pieces after it grow from one step eightfold until one lasts PROBE_S or reaches FIRST_PIECE_STEPS: a
+      rate is taken only from a piece that long, and a large scene's first piece is one step, not
+      FIRST_PIECE_STEPS of them on the team.
+    - An executor's rate is the better of its last two timed pieces, so one piece slowed by a hiccup of the
+      machine does not hand the run to the slower executor for a whole probe period; a lasting change shows
+      in two pieces in a row and is followed.
+    """
 
     PIECE_S = 0.2
     PROBE_S = 0.02
     PROBE_EVERY = 8
     FIRST_PIECE_STEPS = 200
+    SAMPLES = 2
 
     def __init__(self):
         self.rate: dict[bool, float | None] = {True: None, False: None}  # steps per second, by "team"
         self.steps: dict[bool, int] = {True: 0, False: 0}
+        self._samples: dict[bool, list[float]] = {True: [], False: []}
+        self._warm = {True: False, False: False}
         self._since_probe = 0.0  # seconds the faster executor ran since the last probe
         self._probing = False
         self._first_steps = 1     # the next piece while no rate is known
@@ -111,6 +124,8 @@ class ExecutorChoice:
             probe = self._since_probe >= self.PROBE_EVERY * self.PIECE_S * probe_s / self.PROBE_S
             team = faster != probe
         self._probing = probe
+        if not self._warm[team]:
+            return team, 1
         rate = self.rate[team] or self.rate[not team]
         steps = self._first_steps if rate is None else int(rate * (self.PROBE_S if probe else self.PIECE_S))
         return team, max(1, min(remaining, steps))
@@ -118,11 +133,17 @@ class ExecutorChoice:
     def measured(self, team: bool, steps: int, seconds: float) -> None:
         """What the piece that next_piece gave out did."""
         self.steps[team] += steps
+        if not self._warm[team]:
+            self._warm[team] = steps > 0
+            return
         if self.rate[True] is None and self.rate[False] is None and seconds < self.PROBE_S \
                 and steps < self.FIRST_PIECE_STEPS:
             self._first_steps = min(8 * max(steps, 1), self.FIRST_PIECE_STEPS)
         elif steps > 0 and seconds > 0.0:
-            self.rate[team] = steps / seconds
+            samples = self._samples[team]
+            samples.append(steps / seconds)
+            del samples[:-self.SAMPLES]
+            self.rate[team] = max(samples)
         self._since_probe = 0.0 if self._probing else self._since_probe + seconds
 
 
