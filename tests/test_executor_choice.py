@@ -66,15 +66,17 @@ def test_first_pieces_grow_until_one_is_long_enough_to_time(step, first_pieces):
         choice.measured(team, steps, steps * step)
 
 
-def test_the_one_time_cost_of_a_first_piece_does_not_decide():
-    """The team's first step takes 0.1 s (threads started, code loaded), then 1e-5 s against 1.6e-5 s alone:
-    the team runs almost all of the first two seconds (timed, that first step had kept it idle for 8 s)."""
+@pytest.mark.parametrize("slow_piece", [1, 2])
+def test_a_slow_first_piece_does_not_decide(slow_piece):
+    """The team's first piece (threads started, code loaded) or its first timed one (a hiccup) takes 0.1 s,
+    then a step takes 1e-5 s against 1.6e-5 s alone: the team runs almost all of the first two seconds (the
+    first piece, timed, had kept it idle for 7 s)."""
     choice = ExecutorChoice()
     calls = {True: 0, False: 0}
 
     def step_s(team, _):
         calls[team] += 1
-        return 0.1 if calls[team] == 1 else (1e-5 if team else 1.6e-5)
+        return 0.1 if team and calls[team] == slow_piece else (1e-5 if team else 1.6e-5)
 
     spent = drive(choice, step_s, 2.0)
     assert spent[True] - 0.1 > 0.9 * (spent[True] + spent[False] - 0.2)

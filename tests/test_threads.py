@@ -205,3 +205,42 @@ def test_aligned_neck_chunks_skip_only_zeros():
         runs.append(sim)
     for name, array in runs[0].state.arrays().items():
         np.testing.assert_array_equal(array, runs[1].state.arrays()[name], err_msg=name)
+
+
+@pytest.mark.parametrize("n_chunks", [2, 3, 4])
+def test_chunks_share_the_modelled_work_evenly(n_chunks):
+    """neighbors._chunks: contiguous row ranges whose work (pairs, necks in the row of their first primary,
+    primaries, the sums of lower chunks' buffers) is the least largest share; necks in another order move
+    nothing."""
+    from sootdem_cli.engine import neighbors as nb
+
+    rng = np.random.default_rng(3)
+    n = 400
+    pairs_per_row = rng.integers(0, 12, n)
+    pairs_per_row[:100] = 0  # work crowded into the later rows
+    row_start = np.concatenate([[0], np.cumsum(pairs_per_row)]).astype(np.int64)
+    first = np.sort(rng.integers(0, n, 300))
+    ij = np.stack([first, first + 1], axis=1).astype(np.int64)
+    alive = np.ones(len(ij), np.uint8)
+    bounds = nb._chunks(row_start, ij, alive, n_chunks)
+    assert bounds[0] == 0 and bounds[-1] == n and np.all(np.diff(bounds) >= 0)
+
+    necks_here = np.bincount(first, minlength=n)
+    row_work = pairs_per_row + nb.CHUNK_COST_NECK * necks_here + nb.CHUNK_COST_PRIMARY
+
+    def work(b):
+        return [row_work[b[c]:b[c + 1]].sum() + nb.CHUNK_COST_SUM * c * (b[c + 1] - b[c]) for c in range(n_chunks)]
+
+    shares = work(bounds)
+    # No split is better: moving any one boundary by a row does not lower the largest share.
+    for c in range(1, n_chunks):
+        for step in (-1, 1):
+            moved = bounds.copy()
+            moved[c] += step
+            if np.all(np.diff(moved) >= 0):
+                assert max(work(moved)) >= max(shares) - 1e-9
+    assert max(shares) - min(shares) <= 2 * row_work.max() + nb.CHUNK_COST_SUM * n
+
+    shuffled = np.ascontiguousarray(ij[::-1])
+    no_necks = nb._chunks(row_start, np.zeros((0, 2), np.int64), np.zeros(0, np.uint8), n_chunks)
+    np.testing.assert_array_equal(nb._chunks(row_start, shuffled, alive, n_chunks), no_necks)

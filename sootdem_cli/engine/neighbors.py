@@ -201,21 +201,76 @@ def _history_slots(state, hslot):
     return k
 
 
+# The work of a row of the list, in units of one listed pair (34 ns), for the split into chunks: a neck
+# (45 ns), the primary's own share of a step (kicks, drift, effects on it alone: 23 ns) and, in chunk c > 0,
+# the c buffers of lower chunks added into its forces (4 ns each). Measured one phase at a time on the
+# 150-primary restructuring scene, 2026-12-25. Split by pair count alone, its second thread worked 1.05 us a
+# step longer than its first (21.5 against 20.5 us) and the first waited for it.
+CHUNK_COST_NECK = 1.32
+CHUNK_COST_PRIMARY = 0.69
+CHUNK_COST_SUM = 0.13
+
+
 @njit(**KERNEL)
-def _chunks(row_start, n_chunks):
-    """Row boundaries that give each chunk about the same number of pairs (the parallel kernels' work split)."""
+def _fill_chunks(cost, most, bounds):
+    """Fill the chunks one after the other with rows while a chunk's work stays within ``most``; whether the
+    last chunk's rows fit too. ``cost``: the rows' work summed from row 0 (without the sums of buffers)."""
+    n = cost.shape[0] - 1
+    n_chunks = bounds.shape[0] - 1
+    lo = 0
+    for c in range(n_chunks - 1):
+        extra = CHUNK_COST_SUM * c
+        a = lo
+        b = n
+        while a < b:
+            m = (a + b + 1) // 2
+            if cost[m] - cost[lo] + extra * (m - lo) <= most:
+                a = m
+            else:
+                b = m - 1
+        bounds[c + 1] = a
+        lo = a
+    return cost[n] - cost[lo] + CHUNK_COST_SUM * (n_chunks - 1) * (n - lo) <= most
+
+
+@njit(**KERNEL)
+def _chunks(row_start, neck_ij, neck_alive, n_chunks):
+    """Row boundaries that give each chunk (the parallel kernels' work split) about the same work: its pairs,
+    its necks, its primaries and its sums (CHUNK_COST_*). Necks count in the row of their first primary when
+    they are in that order (align_neck_chunks then gives each chunk those of its rows); otherwise every chunk
+    gets an equal share of them, which does not move the boundaries."""
     n = row_start.shape[0] - 1
-    total = row_start[n]
+    necks_here = np.zeros(n, np.int64)
+    ordered = True
+    prev = -1
+    for k in range(neck_ij.shape[0]):
+        first = min(neck_ij[k, 0], neck_ij[k, 1])
+        if first < prev:
+            ordered = False
+            break
+        prev = first
+        if neck_alive[k]:
+            necks_here[first] += 1
+    cost = np.empty(n + 1)
+    cost[0] = 0.0
+    for i in range(n):
+        necks = CHUNK_COST_NECK * necks_here[i] if ordered else 0.0
+        cost[i + 1] = cost[i] + (row_start[i + 1] - row_start[i]) + necks + CHUNK_COST_PRIMARY
     bounds = np.empty(n_chunks + 1, np.int64)
     bounds[0] = 0
-    for c in range(1, n_chunks):
-        target = (total * c) // n_chunks
-        bounds[c] = np.searchsorted(row_start, target, side="left")
-        if bounds[c] < bounds[c - 1]:
-            bounds[c] = bounds[c - 1]
-        if bounds[c] > n:
-            bounds[c] = n
     bounds[n_chunks] = n
+    if n_chunks == 1:
+        return bounds
+    # Bisection on the largest chunk's work: the least for which the rows fit into n_chunks chunks.
+    least = cost[n] / n_chunks
+    most = cost[n] + CHUNK_COST_SUM * (n_chunks - 1) * n
+    for _ in range(64):
+        middle = 0.5 * (least + most)
+        if _fill_chunks(cost, middle, bounds):
+            most = middle
+        else:
+            least = middle
+    _fill_chunks(cost, most, bounds)
     return bounds
 
 
@@ -282,7 +337,7 @@ def build(x, radius, radius_list, soft_cut, skin, near_gap, split_gap, old_start
     hist = np.zeros((_history_slots(state, hslot), 3, 3))
     if carried:
         _carry_history(old_of, old_hslot, old_hist, hslot, hist)
-    return row_start, nbr, hist, hslot, state, _chunks(row_start, n_chunks)
+    return row_start, nbr, hist, hslot, state, _chunks(row_start, neck_ij, neck_alive, n_chunks)
 
 
 @njit(**KERNEL)

@@ -85,15 +85,15 @@ def relabel(state, order: np.ndarray) -> np.ndarray:
     swap_springs(hist, swapped[swapped >= 0])
     pr = None
     del swap, by_pair, swapped
-    state.pairs = Pairs(row_start=row_start, nbr=nbr, hist=hist, hslot=hslot, pstate=pstate,
-                        chunk_rows=_chunks(row_start, n_chunks))
-
     nk = state.necks
     ij = rank[nk.ij] if len(nk.ij) else nk.ij.copy()
     # A neck keeps the sense of its pair (first < second, or not): the list and the breaking find its pair
     # slot by it.
     neck_swap = (ij[:, 0] < ij[:, 1]) != (nk.ij[:, 0] < nk.ij[:, 1])
     ij[neck_swap] = ij[neck_swap][:, ::-1]
+    state.pairs = Pairs(row_start=row_start, nbr=nbr, hist=hist, hslot=hslot, pstate=pstate,
+                        chunk_rows=_chunks(row_start, ij, nk.alive, n_chunks))
+
     hist = nk.hist.copy()
     swap_springs(hist, neck_swap)
     state.necks = nk._replace(ij=ij, hist=hist)

@@ -93,9 +93,11 @@ class ExecutorChoice:
     - The pieces after it grow from one step eightfold until one lasts PROBE_S or reaches FIRST_PIECE_STEPS: a
       rate is taken only from a piece that long, and a large scene's first piece is one step, not
       FIRST_PIECE_STEPS of them on the team.
-    - An executor's rate is the better of its last two timed pieces, so one piece slowed by a hiccup of the
-      machine does not hand the run to the slower executor for a whole probe period; a lasting change shows
-      in two pieces in a row and is followed.
+    - An executor's rate is the better of its last SAMPLES timed pieces, so one piece slowed by a hiccup of
+      the machine does not hand the run to the slower executor for a whole probe period; a lasting change
+      shows in two pieces in a row and is followed. The slower executor is probed at once until it has
+      SAMPLES of them: one slow first probe of the team had kept it idle for a whole 2-second benchmark run
+      (2026-12-25).
     """
 
     PIECE_S = 0.2
@@ -121,7 +123,8 @@ class ExecutorChoice:
         else:
             faster = team_rate >= alone_rate
             probe_s = max(self.PROBE_S, 1.0 / self.rate[not faster])
-            probe = self._since_probe >= self.PROBE_EVERY * self.PIECE_S * probe_s / self.PROBE_S
+            probe = self._since_probe >= self.PROBE_EVERY * self.PIECE_S * probe_s / self.PROBE_S \
+                or len(self._samples[not faster]) < self.SAMPLES
             team = faster != probe
         self._probing = probe
         if not self._warm[team]:
