@@ -187,35 +187,51 @@ def effect_costs() -> None:
     print(f"  {'none':<8} {150 / rate * 1e6:7.2f} us/step  (integration and loop overhead)")
 
 
-def at_scale(sizes) -> None:
+def at_scale(sizes, rounds: int = 1) -> None:
     print("\n# generated aggregates, all four effects; targets: per-primary time at 10^6 on one thread within 1.2x "
           "of that at 10^3 (issue 18; 1.5x at 10^5, issue 9), on 2 threads >= 1.8x one thread; 10^6 primaries in "
           "under 2 GB. From 10,000 primaries the engine puts them in cache order where the scene's order is poor "
-          "(engine/ordering.py)")
-    rates = {}
+          f"(engine/ordering.py). {rounds} round(s), each size and thread count one after the other in each, so "
+          "that a change of this VM's speed shows as scatter between rounds, not as a ratio")
+    from sootdem_cli.engine.simulation import Simulation
+
+    sims = {}
     for n in sizes:
         t0 = time.perf_counter()
         scene = restructure_scene(big_aggregate(n))
         built = time.perf_counter() - t0
         for threads in (1, 2):
-            rate, sim = throughput(scene, threads, seconds=3.0 if n < 1_000_000 else 20.0)
-            rates[(n, threads)] = rate
-            print(f"  N = {n:>8}  {threads} thread(s) allowed, {sim.threads} used: {rate / 1e6:7.2f} M particle-steps/s, "
-                  f"engine state {sim.state.memory_bytes() / n:5.0f} bytes/primary "
-                  f"({sim.state.memory_bytes() / 2**30:.3f} GiB), {sim.state.pairs.nbr.shape[0] / n:4.1f} list pairs/primary, "
+            sims[(n, threads)] = sim = Simulation(scene, threads=threads)
+            print(f"  N = {n:>8}  {threads} thread(s) allowed, {sim.threads} used: engine state "
+                  f"{sim.state.memory_bytes() / n:5.0f} bytes/primary ({sim.state.memory_bytes() / 2**30:.3f} GiB), "
+                  f"{sim.state.pairs.nbr.shape[0] / n:4.1f} list pairs/primary, "
                   f"{'cache order' if sim._order is not None and (sim._order != np.arange(n)).any() else 'scene order'}"
-                  f"{team_share(sim)}; process peak RSS {peak_rss_bytes() / 2**30:.2f} GiB (scene built in {built:.0f} s)",
-                  flush=True)
-            del sim
+                  f" (scene built in {built:.0f} s)", flush=True)
+        del scene
+    rates = {key: [] for key in sims}
+    for r in range(rounds):
+        for (n, threads), sim in sims.items():
+            rates[(n, threads)].append(timed_steps(sim, seconds=3.0 if n < 1_000_000 else 20.0))
+        print(f"  round {r + 1}: " + ", ".join(f"N = {n} on {threads}: {rates[(n, threads)][-1] / 1e6:.2f} M"
+                                              for n, threads in sims) + " particle-steps/s", flush=True)
+    for (n, threads), sim in sims.items():
+        print(f"  N = {n:>8}  {threads} thread(s): best {max(rates[(n, threads)]) / 1e6:7.2f} M particle-steps/s"
+              f"{team_share(sim)}")
+    print(f"  process peak RSS {peak_rss_bytes() / 2**30:.2f} GiB (every simulation above alive at once)")
     base = sizes[0]
+
+    def ratio_text(top, bottom):
+        each = [a / b for a, b in zip(rates[top], rates[bottom])]
+        return max(rates[top]) / max(rates[bottom]), ", ".join(f"{x:.3f}" for x in each)
+
     for n in sizes[1:]:
         limit = 1.2 if n >= 1_000_000 else 1.5
         for threads in (1, 2):
-            ratio = rates[(base, threads)] / rates[(n, threads)]
-            print(f"  per-primary time at {n} / at {base} ({threads} thread(s) allowed): {ratio:.3f} "
-                  f"({'within' if ratio <= limit else 'beyond'} the {limit}x target)")
-        speedup = rates[(n, 2)] / rates[(n, 1)]
-        print(f"  2 threads / 1 thread at {n}: {speedup:.3f}"
+            ratio, each = ratio_text((base, threads), (n, threads))
+            print(f"  per-primary time at {n} / at {base} ({threads} thread(s) allowed): best against best {ratio:.3f}, "
+                  f"round by round {each} ({'within' if ratio <= limit else 'beyond'} the {limit}x target)")
+        speedup, each = ratio_text((n, 2), (n, 1))
+        print(f"  2 threads / 1 thread at {n}: best against best {speedup:.3f}, round by round {each}"
               + (f" ({'met' if speedup >= 1.8 else 'not met'}: target >= 1.8x)" if n >= 1_000_000 else ""))
 
 
@@ -252,6 +268,7 @@ def main():
                     help=f"these sections only ({', '.join(SECTIONS)})")
     ap.add_argument("--rounds", type=int, default=2, help="alternated 1- and 2-thread rounds of the exact scene")
     ap.add_argument("--sizes", type=int, nargs="+", help="the scale section's sizes (the first is the base)")
+    ap.add_argument("--scale-rounds", type=int, default=2, help="rounds of the scale section (every size in each)")
     ap.add_argument("--poly-n", type=int, default=20_000, help="primaries of the polydisperse section")
     args = ap.parse_args()
     import numba
@@ -269,7 +286,7 @@ def main():
         effect_costs()
     if "scale" in wanted:
         sizes = args.sizes or [1000, 10_000] + ([] if args.quick else [100_000] + ([] if args.no_million else [1_000_000]))
-        at_scale(sizes)
+        at_scale(sizes, args.scale_rounds)
     if "polydisperse" in wanted:
         polydisperse(args.poly_n)
     if "jit" in wanted and not args.quick:

@@ -153,18 +153,22 @@ def test_one_thread_runs_the_chunks_with_the_regions_arithmetic():
         np.testing.assert_array_equal(array, alone.state.arrays()[name], err_msg=name)
 
 
-def test_region_falls_back_to_one_thread_when_its_threads_do_not_run_together():
+def test_region_falls_back_to_one_thread_when_its_threads_do_not_run_together(monkeypatch):
     """With one numba thread the region's two iterations run one after the other: the first would wait at its
-    first barrier for ever. The handshake sees that and the steps run on this thread, with the same bits."""
+    first barrier for ever. The handshake sees that and the steps run on this thread, with the same bits.
+    (Simulation sets numba's thread count for each piece, so the count of 1 is held by making that a no-op.)"""
     scene = restructure_scene()
     team, _ = run(scene, 2, 400, 200)
     sim = Simulation(scene, threads=2)
     sim.switch_on(p.EFF_APPLIED)
+    set_num_threads = numba.set_num_threads
     try:
-        numba.set_num_threads(1)
+        set_num_threads(1)
+        monkeypatch.setattr(numba, "set_num_threads", lambda n: None)
         assert sim._advance_on(200, team=True) == 200
     finally:
-        numba.set_num_threads(2)
+        monkeypatch.undo()
+        set_num_threads(2)
     assert sim.team_alone()
     assert sim.run(200) == 200
     for name, array in team.state.arrays().items():
@@ -244,3 +248,14 @@ def test_chunks_share_the_modelled_work_evenly(n_chunks):
     shuffled = np.ascontiguousarray(ij[::-1])
     no_necks = nb._chunks(row_start, np.zeros((0, 2), np.int64), np.zeros(0, np.uint8), n_chunks)
     np.testing.assert_array_equal(nb._chunks(row_start, shuffled, alive, n_chunks), no_necks)
+
+
+def test_a_simulation_runs_on_its_own_thread_count_whatever_another_left():
+    """numba's thread count is one setting for the whole thread: a one-thread Simulation made after a
+    two-thread one must not leave the second's region on one thread (its handshake would fail every piece)."""
+    scene = restructure_scene()
+    two = Simulation(scene, threads=2)
+    Simulation(scene, threads=1)
+    assert numba.get_num_threads() == 1
+    assert two._advance_on(50, team=True) == 50
+    assert not two.team_alone()

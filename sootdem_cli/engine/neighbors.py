@@ -204,8 +204,10 @@ def _history_slots(state, hslot):
 # The work of a row of the list, in units of one listed pair (34 ns), for the split into chunks: a neck
 # (45 ns), the primary's own share of a step (kicks, drift, effects on it alone: 23 ns) and, in chunk c > 0,
 # the c buffers of lower chunks added into its forces (4 ns each). Measured one phase at a time on the
-# 150-primary restructuring scene, 2026-12-25. Split by pair count alone, its second thread worked 1.05 us a
-# step longer than its first (21.5 against 20.5 us) and the first waited for it.
+# 150-primary restructuring scene, one thread, 2026-12-25. A model, not a measurement of each scene: it
+# keeps a split by pair count from loading one thread with most of the necks, or of the primaries where
+# pairs are few. On that scene it moves the boundary by two rows, and the threads' measured balance scatters
+# by more than that from one run to the next (docs/performance.md).
 CHUNK_COST_NECK = 1.32
 CHUNK_COST_PRIMARY = 0.69
 CHUNK_COST_SUM = 0.13

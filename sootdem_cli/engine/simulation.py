@@ -329,8 +329,9 @@ class Simulation:
         """``n_steps`` steps on the team (its threads; when they turn out not to run together advance finishes
         on this thread, sync.VERDICT_ALONE) or on this thread."""
         s = self.state
-        if not team and self.threads > 1:
-            numba.set_num_threads(1)
+        # Set for each piece, both ways: numba's thread count is one per thread, and another Simulation made or
+        # stepped since may have left it at its own count (a region of 2 chunks on 1 thread fails its handshake).
+        numba.set_num_threads(self.threads if team else 1)
         try:
             s.pairs = advance(n_steps, self.step, team, s.particles, s.pairs, s.necks, s.bodies, s.params, s.books,
                               s.scratch)
