@@ -589,3 +589,4 @@ def test_the_cell_scan_lists_every_pair_within_reach_in_awkward_geometries(shape
     d = {q: np.linalg.norm(x[q[0]] - x[q[1]]) for q in listed ^ expected}
     assert all(abs(dist - reach) < 1e-9 * reach for dist in d.values()), d
     assert len(expected) > 0 or shape == "one primary"
+

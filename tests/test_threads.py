@@ -259,3 +259,30 @@ def test_a_simulation_runs_on_its_own_thread_count_whatever_another_left():
     assert numba.get_num_threads() == 1
     assert two._advance_on(50, team=True) == 50
     assert not two.team_alone()
+
+
+def test_the_bonded_pass_prefetch_changes_no_bit(monkeypatch):
+    """effects/neck.py prefetches the necks' rows ahead from NECK_PREFETCH_MIN_PRIMARIES primaries on; a hint
+    only: a copy of the pass that prefetches on this small scene gives the engine's forces, torques and
+    springs (which it does not prefetch for), bit for bit."""
+    from sootdem_cli.engine.effects import neck
+
+    sim = Simulation(restructure_scene(), threads=1)
+    sim.run(50)
+    s = sim.state
+    assert s.particles.x.shape[0] < neck.NECK_PREFETCH_MIN_PRIMARIES and s.necks.alive.sum() > 20
+
+    def bonded_pass(kernel):
+        f, tq, hist = np.zeros_like(s.particles.f), np.zeros_like(s.particles.tq), s.necks.hist.copy()
+        pt = s.particles
+        kernel(0, len(s.necks.ij), pt.x, pt.v, pt.w, pt.vp, pt.wp, pt.radius, s.necks.ij, hist, s.necks.alive,
+               s.params.P, s.params.IP[p.FLAGS], s.params.P[p.DT], f, tq, s.scratch.acc[0].copy(),
+               s.scratch.cnt[0].copy())
+        return f, tq, hist
+
+    engine = bonded_pass(neck.neck_range)  # compiled (or loaded) before the threshold is changed below
+    monkeypatch.setattr(neck, "NECK_PREFETCH_MIN_PRIMARIES", 1)
+    prefetching = bonded_pass(numba.njit(error_model="numpy", fastmath={"contract"})(neck.neck_range.py_func))
+    assert np.any(engine[0] != 0.0)
+    for a, b in zip(engine, prefetching):
+        np.testing.assert_array_equal(a, b)

@@ -12,6 +12,7 @@ from sootdem_cli.engine import params as p
 from sootdem_cli.engine.effects.values import MOTION, value
 from sootdem_cli.engine.jit import KERNEL
 from sootdem_cli.engine.kernels.pair import spring_coefficients, spring_terms, unit_normal
+from sootdem_cli.engine.kernels.prefetch import prefetch_row
 from sootdem_cli.engine.kernels.shear import mode_energy
 from sootdem_cli.engine.neighbors import BONDED, TOUCHING, find_slot
 from sootdem_cli.spec import GE0, GT0, UNIT_INTERVAL, bool_key, int_key, make_table, path_key, real_key, str_key
@@ -104,6 +105,15 @@ _DAMP = 41
 _ROWS = 42
 
 
+# From this many primaries (state beyond the caches) the bonded pass prefetches the rows of the neck
+# NECK_PREFETCH_AHEAD places ahead. Measured on the restructuring scene, one thread, 2026-12-25 (ns a neck,
+# four alternated rounds each, without against with): 10^3 primaries 45-48 against 50-52; 10^4 49-53 against
+# 52-65; 10^5 60-66 against 55-57; 10^6 82-88 against 60-68. Prefetching the pair pass's partners the same
+# way gained nothing at 10^6 (215-230 ns a primary against 218-235), so it does not.
+NECK_PREFETCH_MIN_PRIMARIES = 50_000
+NECK_PREFETCH_AHEAD = 16
+
+
 @njit(**KERNEL)
 def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, P, flags, dt, f_out, tq_out, acc,
                cnt):
@@ -114,6 +124,7 @@ def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, 
     limit_reach = (flags & p.REF_NECK_REACH) != 0
     reach = P[p.NECK_REACH]
     coef = spring_coefficients(P, p.BOND)
+    ahead = x.shape[0] >= NECK_PREFETCH_MIN_PRIMARIES
     buf = np.empty((_ROWS, BLOCK))
     slots = np.empty(BLOCK, np.int64)
     damp = 0.0
@@ -123,6 +134,19 @@ def neck_range(k0, k1, x, v, w, vp, wp, radius, neck_ij, neck_hist, neck_alive, 
         # Gather the next block of the necks that act.
         nb = 0
         while k < k1 and nb < BLOCK:
+            if ahead and k + NECK_PREFETCH_AHEAD < k1:
+                # The second primaries' rows, which no hardware prefetcher can guess (the first ones are the
+                # necks' order, a stream); a hint only, the same bits.
+                j_next = neck_ij[k + NECK_PREFETCH_AHEAD, 1]
+                prefetch_row(x, j_next)
+                prefetch_row(v, j_next)
+                prefetch_row(w, j_next)
+                prefetch_row(vp, j_next)
+                prefetch_row(wp, j_next)
+                prefetch_row(radius, j_next)
+                prefetch_row(f_out, j_next)
+                prefetch_row(tq_out, j_next)
+                prefetch_row(neck_hist, k + NECK_PREFETCH_AHEAD)
             if neck_alive[k]:
                 i = neck_ij[k, 0]
                 j = neck_ij[k, 1]
