@@ -27,7 +27,7 @@ TARGETS = (
      "C++ reference (2.65 M, 3.09 M, 1.99 M particle-steps/s on 2 threads), with its ledger balance error",
      "scenes.py (the examples as `sootdem run` runs them), engine.py (each approximation's rate and ledger error)"),
     ("10^6 primaries on one thread within 1.2x of the per-primary time at 10^3; on 2 threads >= 1.8x one thread",
-     "engine.py (ordering.py: what the order of the primaries changes)"),
+     "engine.py (ordering.py: what the order of the primaries changes; phases.py: where one thread's step goes)"),
     ("the whole process of every mode under 2 KB per primary at its peak (restructure with its dump analysis)",
      "memory.py"),
     ("a sweep of 8 restructuring runs with --jobs 2: >= 1.9x the throughput of one run", "sweep.py"),
@@ -42,13 +42,14 @@ SCRIPTS = {
     # The full run measures 10^5 primaries, then a chain of 10 copies (10^6), where the target can be met.
     "memory.py": (["--copies", "10"], ["--n", "20000", "--no-dem"]),
     "sweep.py": (["--repeat", "2"], ["--repeat", "1"]),
+    "phases.py": (["1000", "1000000"], ["1000", "100000"]),
 }
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="the smaller sizes of every script")
-    ap.add_argument("--only", nargs="+", metavar="NAME", help="these scripts only (engine, scenes, ordering, memory, sweep)")
+    ap.add_argument("--only", nargs="+", metavar="NAME", help="these scripts only (engine, scenes, ordering, memory, sweep, phases)")
     ap.add_argument("--list", action="store_true", help="list the targets and exit")
     args = ap.parse_args()
     print(f"make bench: {time.strftime('%Y-%m-%d %H:%M')}, {os.cpu_count()} cores, load average "
