@@ -449,8 +449,9 @@ def primary_phase(c, x, v, w, vp, wp, radius, f, fs, tq, chunk_rows, aligned, bo
     """The second phase, once every chunk's first phase is done: the other chunks' buffers added to chunk 0's
     part of the forces on chunk c's primaries, and the effects that act on each primary alone, in the serial
     path's order. A chunk's primaries are the rows of its pairs (Pairs.chunk_rows), so its pair forces and its
-    integration touch the same primaries: fewer cache lines cross from one core to the other (the 150-primary restructuring scene
-    ran 1.53x one thread this way, 1.26x with ranges of equal primary counts; cycle counts, 2026-12-18).
+    integration touch the same primaries: fewer cache lines cross from one core to the other (the 150-primary
+    restructuring scene ran 1.53x one thread this way, 1.26x with ranges of equal primary counts; cycle counts,
+    2026-12-18).
     With the necks ``aligned``, only the buffers of chunks 0..c can hold forces on chunk c's rows (a chunk
     writes no row before its first): the others are not read, and the sums are the same bit for bit (the
     skipped terms are zeros)."""

@@ -214,6 +214,19 @@ CHUNK_COST_SUM = 0.13
 
 
 @njit(**KERNEL)
+def _in_first_primary_order(neck_ij):
+    """Whether the necks are in the order of their first primary min(i, j) (as inserted; a relabelling of the
+    primaries breaks it): then each chunk's necks are those of its rows (align_neck_chunks)."""
+    prev = -1
+    for k in range(neck_ij.shape[0]):
+        first = min(neck_ij[k, 0], neck_ij[k, 1])
+        if first < prev:
+            return False
+        prev = first
+    return True
+
+
+@njit(**KERNEL)
 def _fill_chunks(cost, most, bounds):
     """Fill the chunks one after the other with rows while a chunk's work stays within ``most``; whether the
     last chunk's rows fit too. ``cost``: the rows' work summed from row 0 (without the sums of buffers)."""
@@ -243,21 +256,14 @@ def _chunks(row_start, neck_ij, neck_alive, n_chunks):
     gets an equal share of them, which does not move the boundaries."""
     n = row_start.shape[0] - 1
     necks_here = np.zeros(n, np.int64)
-    ordered = True
-    prev = -1
-    for k in range(neck_ij.shape[0]):
-        first = min(neck_ij[k, 0], neck_ij[k, 1])
-        if first < prev:
-            ordered = False
-            break
-        prev = first
-        if neck_alive[k]:
-            necks_here[first] += 1
+    if _in_first_primary_order(neck_ij):
+        for k in range(neck_ij.shape[0]):
+            if neck_alive[k]:
+                necks_here[min(neck_ij[k, 0], neck_ij[k, 1])] += 1
     cost = np.empty(n + 1)
     cost[0] = 0.0
     for i in range(n):
-        necks = CHUNK_COST_NECK * necks_here[i] if ordered else 0.0
-        cost[i + 1] = cost[i] + (row_start[i + 1] - row_start[i]) + necks + CHUNK_COST_PRIMARY
+        cost[i + 1] = cost[i] + (row_start[i + 1] - row_start[i]) + CHUNK_COST_NECK * necks_here[i] + CHUNK_COST_PRIMARY
     bounds = np.empty(n_chunks + 1, np.int64)
     bounds[0] = 0
     bounds[n_chunks] = n
@@ -350,17 +356,9 @@ def align_neck_chunks(neck_ij, chunk_rows, neck_chunks):
     (e.g. after engine/ordering.py relabelled the primaries) equal shares of the list; returns 0."""
     k_all = neck_ij.shape[0]
     n_chunks = chunk_rows.shape[0] - 1
-    ordered = True
-    prev = -1
-    for k in range(k_all):
-        first = min(neck_ij[k, 0], neck_ij[k, 1])
-        if first < prev:
-            ordered = False
-            break
-        prev = first
     neck_chunks[0] = 0
     neck_chunks[n_chunks] = k_all
-    if not ordered:
+    if not _in_first_primary_order(neck_ij):
         for c in range(1, n_chunks):
             neck_chunks[c] = (k_all * c) // n_chunks
         return 0

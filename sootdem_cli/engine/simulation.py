@@ -107,46 +107,48 @@ class ExecutorChoice:
     SAMPLES = 2
 
     def __init__(self):
-        self.rate: dict[bool, float | None] = {True: None, False: None}  # steps per second, by "team"
         self.steps: dict[bool, int] = {True: 0, False: 0}
-        self._samples: dict[bool, list[float]] = {True: [], False: []}
-        self._warm = {True: False, False: False}
+        self._samples: dict[bool, list[float]] = {True: [], False: []}  # steps per second of the last pieces
         self._since_probe = 0.0  # seconds the faster executor ran since the last probe
         self._probing = False
         self._first_steps = 1     # the next piece while no rate is known
 
+    @property
+    def rate(self) -> dict[bool, float | None]:
+        """Steps per second, by "team": the better of the last SAMPLES timed pieces (None before one)."""
+        return {team: max(samples) if samples else None for team, samples in self._samples.items()}
+
     def next_piece(self, remaining: int) -> tuple[bool, int]:
         """(run on the team?, how many steps) for the next piece of ``remaining`` steps."""
-        team_rate, alone_rate = self.rate[True], self.rate[False]
-        if team_rate is None or alone_rate is None:
-            team, probe = team_rate is None, team_rate is not None
+        rate = self.rate
+        if rate[True] is None or rate[False] is None:
+            team, probe = rate[True] is None, rate[True] is not None
         else:
-            faster = team_rate >= alone_rate
-            probe_s = max(self.PROBE_S, 1.0 / self.rate[not faster])
+            faster = rate[True] >= rate[False]
+            probe_s = max(self.PROBE_S, 1.0 / rate[not faster])
             probe = self._since_probe >= self.PROBE_EVERY * self.PIECE_S * probe_s / self.PROBE_S \
                 or len(self._samples[not faster]) < self.SAMPLES
             team = faster != probe
         self._probing = probe
-        if not self._warm[team]:
-            return team, 1
-        rate = self.rate[team] or self.rate[not team]
-        steps = self._first_steps if rate is None else int(rate * (self.PROBE_S if probe else self.PIECE_S))
+        if self.steps[team] == 0:
+            return team, 1  # its untimed first step
+        known = rate[team] or rate[not team]
+        steps = self._first_steps if known is None else int(known * (self.PROBE_S if probe else self.PIECE_S))
         return team, max(1, min(remaining, steps))
 
     def measured(self, team: bool, steps: int, seconds: float) -> None:
         """What the piece that next_piece gave out did."""
+        first = self.steps[team] == 0
         self.steps[team] += steps
-        if not self._warm[team]:
-            self._warm[team] = steps > 0
+        if first:
             return
-        if self.rate[True] is None and self.rate[False] is None and seconds < self.PROBE_S \
+        if not self._samples[True] and not self._samples[False] and seconds < self.PROBE_S \
                 and steps < self.FIRST_PIECE_STEPS:
             self._first_steps = min(8 * max(steps, 1), self.FIRST_PIECE_STEPS)
         elif steps > 0 and seconds > 0.0:
             samples = self._samples[team]
             samples.append(steps / seconds)
             del samples[:-self.SAMPLES]
-            self.rate[team] = max(samples)
         self._since_probe = 0.0 if self._probing else self._since_probe + seconds
 
 
@@ -298,7 +300,7 @@ class Simulation:
                 n = min(n_steps - done, to_check)
                 ran = self._advance(n)
                 done += ran
-                if ran < n or self.state.scratch.status[0] == p.ST_RECORD_FULL:
+                if self._stopped_short(ran, n):
                     break
         self.wall_time += time.perf_counter() - t0
         return done
@@ -320,10 +322,14 @@ class Simulation:
             got = self._advance_on(piece, team)
             self.executors.measured(team, got, time.perf_counter() - t0)
             done += got
-            # (A full force record can stop a piece at its last step.)
-            if got < piece or self.state.scratch.status[0] == p.ST_RECORD_FULL:
+            if self._stopped_short(got, piece):
                 break
         return done
+
+    def _stopped_short(self, ran: int, asked: int) -> bool:
+        """Whether the steps stopped before ``asked`` were done (a full force record can stop them at the
+        last one)."""
+        return ran < asked or self.state.scratch.status[0] == p.ST_RECORD_FULL
 
     def _advance_on(self, n_steps: int, team: bool) -> int:
         """``n_steps`` steps on the team (its threads; when they turn out not to run together advance finishes
